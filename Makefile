@@ -1,0 +1,57 @@
+# auv_nacfb developer commands. `make` alone lists them.
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+VENV ?= .venv
+PY = $(VENV)/bin/python
+PIP = $(VENV)/bin/pip --disable-pip-version-check
+PYTHON3 ?= python3
+LINT_PATHS ?= auv_nacfb test setup.py
+PYTEST_ARGS ?=
+BENCH_ARGS ?=
+
+# ros_wheels_bootstrapper re-execs each venv Python once with LD_LIBRARY_PATH set, and marks
+# that with this variable. Inherited from another venv's Python it would skip our bootstrap.
+unexport _ROS_WHEELS_BOOTSTRAP_COMPLETE
+
+.PHONY: help venv demo test lint bench clean distclean
+
+help:  ## list the targets
+	@echo 'usage: make <target> [VENV=.venv] [PYTEST_ARGS=...]'
+	@awk -F':.*## ' '/^[a-z][a-z-]*:.*## / {printf "  %-10s %s\n", $$1, $$2}' $(MAKEFILE_LIST)
+
+# The stamp is newer than every input once the venv holds the pinned requirements and the
+# package (editable). auv_nacfb/__init__.py holds the version the installed metadata records.
+$(VENV)/.installed: requirements.txt setup.py setup.cfg package.xml auv_nacfb/__init__.py
+	test -x $(PY) || $(PYTHON3) -m venv $(VENV)
+	$(PIP) install -r requirements.txt
+	$(PIP) install --no-deps --no-build-isolation -e .
+	touch $@
+
+venv: $(VENV)/.installed  ## create or update the virtualenv (pinned requirements + package)
+
+demo: venv  ## run the paper's spiral through the ROS 2 node graph into runs/demo
+	$(VENV)/bin/auv-nacfb demo --out runs/demo
+
+# Lint and tests both run, so one report shows every problem; either failing fails `make test`.
+test: venv  ## lint, then run the whole test suite (PYTEST_ARGS='-m "not slow"' ...)
+	@status=0; \
+	echo '$(VENV)/bin/ruff check $(LINT_PATHS)'; \
+	$(VENV)/bin/ruff check $(LINT_PATHS) || status=1; \
+	echo '$(PY) -m pytest $(PYTEST_ARGS)'; \
+	$(PY) -m pytest $(PYTEST_ARGS) || status=1; \
+	if [ $$status -ne 0 ]; then echo 'make test: FAILED (lint or tests, see above)' >&2; fi; \
+	exit $$status
+
+lint: venv  ## ruff check only
+	$(VENV)/bin/ruff check $(LINT_PATHS)
+
+bench: venv  ## run the benchmarks (python -m auv_nacfb.bench $(BENCH_ARGS))
+	$(PY) -m auv_nacfb.bench $(BENCH_ARGS)
+
+clean:  ## remove build artefacts and caches (keeps the venv and runs/)
+	rm -rf build dist install log .pytest_cache .ruff_cache *.egg-info
+	find . -path ./$(VENV) -prune -o -type d -name __pycache__ -prune -exec rm -rf {} +
+
+distclean: clean  ## clean, and remove the venv and runs/
+	rm -rf $(VENV) runs

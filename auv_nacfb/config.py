@@ -1,0 +1,408 @@
+"""Read ROS 2 parameter files into one nested configuration, and find package data files.
+
+The same YAML files feed the ROS nodes (``--ros-args --params-file f.yaml``) and the
+in-process batch runner, so they are read here the way ROS 2 reads them:
+
+* a file is a mapping of node sections, ``node_name: {ros__parameters: {...}}``, where the
+  node name is ``/**`` (every node), a plain name or a namespaced ``/ns/name``; nested
+  namespace mappings (``ns: {name: {ros__parameters: ...}}``) are accepted too;
+* a dotted key (``a.b: 1``) and a nested one (``a: {b: 1}``) name the same parameter;
+* scalars are typed as rcl types them: YAML 1.1 as in ``yaml.safe_load``, except that
+  ``1e-3`` is a float (PyYAML would keep it a string) and dates stay strings.
+
+Every section of every file is merged in order, later values winning, as several
+``--params-file`` arguments do. The result is a plain nested ``dict``.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import os
+import pathlib
+import re
+import sys
+from collections.abc import Iterator, Mapping, Sequence
+
+import yaml
+
+from auv_nacfb.core.errors import ConfigError
+
+PACKAGE_NAME = 'auv_nacfb'
+PARAMETERS_KEY = 'ros__parameters'
+_SEGMENT = re.compile(r'^[A-Za-z0-9_]+$')
+
+# rcl_yaml_param_parser reads '1e3' and '1.0e-3' as doubles; PyYAML's YAML 1.1 pattern wants
+# a dot and a signed exponent and would keep them strings. This is PyYAML's pattern with the
+# dot and the exponent sign made optional.
+_FLOAT = re.compile(r"""^(?:
+    [-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+  | [-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+  | [-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+  | [-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+\.[0-9_]*
+  | [-+]?\.(?:inf|Inf|INF)
+  | \.(?:nan|NaN|NAN)
+)$""", re.VERBOSE)
+
+
+class _ParameterLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` typing scalars as ROS 2 parameter files are typed."""
+
+
+_ParameterLoader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers
+            if tag not in ('tag:yaml.org,2002:float', 'tag:yaml.org,2002:timestamp')]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_ParameterLoader.add_implicit_resolver('tag:yaml.org,2002:float', _FLOAT,
+                                       list('-+0123456789.'))
+
+
+def _yaml_load(text: str) -> object:
+    # A SafeLoader subclass: safe, only the scalar typing differs.
+    return yaml.load(text, Loader=_ParameterLoader)
+
+
+def load_parameter_files(paths: Sequence[str | os.PathLike]) -> dict:
+    """Merge the ``ros__parameters`` of every node section of every file, in order.
+
+    Parameters
+    ----------
+    paths : sequence of str or os.PathLike
+        ROS 2 parameter files, applied in order: a later value replaces an earlier one,
+        nested mappings are merged key by key.
+
+    Returns
+    -------
+    dict
+        The merged parameters, nested (``{'controller': {'type': 'nacfb'}}``).
+
+    Raises
+    ------
+    ConfigError
+        A file is missing or unreadable, is not valid YAML (the message gives line and
+        column), is not a mapping of node sections, or has a section without a
+        ``ros__parameters`` mapping.
+    TypeError
+        ``paths`` is one path instead of a sequence of paths.
+
+    """
+    if isinstance(paths, (str, bytes, os.PathLike)):
+        raise TypeError(
+            f'load_parameter_files() takes a sequence of paths, not one path: [{paths!r}]')
+    merged: dict = {}
+    for path in paths:
+        for parameters in _file_sections(pathlib.Path(path)):
+            _deep_merge(merged, parameters)
+    return merged
+
+
+def _file_sections(path: pathlib.Path) -> Iterator[dict]:
+    """Yield the normalised ``ros__parameters`` of each node section of ``path``."""
+    shown = str(path)
+    if not path.is_file():
+        raise ConfigError('config', shown, 'file not found')
+    try:
+        text = path.read_text(encoding='utf-8')
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError('config', shown, f'cannot read the file ({error})') from error
+    try:
+        document = _yaml_load(text)
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark or error.context_mark
+        where = f'line {mark.line + 1}, column {mark.column + 1}' if mark else 'unknown place'
+        problem = error.problem or error.context or 'invalid YAML'
+        raise ConfigError('config', shown, f'YAML syntax error at {where}: {problem}') from error
+    except yaml.YAMLError as error:
+        raise ConfigError('config', shown, f'YAML error: {error}') from error
+    if not isinstance(document, Mapping) or not document:
+        got = 'an empty file' if document is None else _kind(document)
+        raise ConfigError('config', shown,
+                          'top level must be a mapping of node sections, '
+                          f'node_name: {{{PARAMETERS_KEY}: {{...}}}}, got {got}')
+    yield from _node_sections(document, '', shown)
+
+
+def _node_sections(mapping: Mapping, namespace: str, shown: str) -> Iterator[dict]:
+    for name, section in mapping.items():
+        if not isinstance(name, str) or not name:
+            raise ConfigError('config', shown, f'node name {name!r} is not a non-empty string')
+        node = f'{namespace}/{name.strip("/")}' if namespace else name
+        if not isinstance(section, Mapping):
+            raise ConfigError('config', shown,
+                              f"node section '{node}' must be a mapping with "
+                              f'{PARAMETERS_KEY}, got {_kind(section)}')
+        if PARAMETERS_KEY in section:
+            parameters = section[PARAMETERS_KEY]
+            if not isinstance(parameters, Mapping):
+                raise ConfigError('config', shown,
+                                  f"{PARAMETERS_KEY} of node section '{node}' must be a "
+                                  f'mapping, got {_kind(parameters)}')
+            extra = sorted(str(key) for key in section if key != PARAMETERS_KEY)
+            if extra:
+                raise ConfigError('config', shown,
+                                  f"node section '{node}' has keys besides "
+                                  f'{PARAMETERS_KEY}: {", ".join(extra)}')
+            yield _normalise(parameters, '', shown)
+        elif section and all(isinstance(child, Mapping) for child in section.values()):
+            # A namespace level: ns: {node: {ros__parameters: ...}}.
+            yield from _node_sections(section, node if node.startswith('/') else f'/{node}',
+                                      shown)
+        else:
+            raise ConfigError('config', shown,
+                              f"node section '{node}' has no {PARAMETERS_KEY} mapping")
+
+
+def _normalise(parameters: Mapping, prefix: str, shown: str) -> dict:
+    """Copy ``parameters`` with dotted keys expanded, so 'a.b: 1' equals 'a: {b: 1}'."""
+    result: dict = {}
+    for key, value in parameters.items():
+        if not isinstance(key, str):
+            raise ConfigError(_join(prefix, str(key)), value,
+                              f'parameter names must be strings (in {shown})')
+        name = _join(prefix, key)
+        segments = key.split('.')
+        if not all(_SEGMENT.match(segment) for segment in segments):
+            raise ConfigError(name, value,
+                              'parameter name segments are letters, digits and _ '
+                              f'(in {shown})')
+        if isinstance(value, Mapping):
+            value = _normalise(value, name, shown)
+        else:
+            value = copy.deepcopy(value)
+        nested: object = value
+        for segment in reversed(segments[1:]):
+            nested = {segment: nested}
+        head = segments[0]
+        if head in result and (isinstance(result[head], dict) != isinstance(nested, dict)):
+            raise ConfigError(name, value,
+                              'given both as a value and as a group of parameters '
+                              f'(in {shown})')
+        if isinstance(nested, dict) and head in result:
+            _deep_merge(result[head], nested)
+        else:
+            result[head] = nested
+    return result
+
+
+def _deep_merge(target: dict, source: Mapping) -> None:
+    """Merge ``source`` into ``target`` in place: mappings key by key, else replace."""
+    for key, value in source.items():
+        if isinstance(value, Mapping) and isinstance(target.get(key), dict):
+            _deep_merge(target[key], value)
+        elif isinstance(value, Mapping):
+            target[key] = _deep_merge_copy(value)
+        else:
+            target[key] = copy.deepcopy(value)
+
+
+def _deep_merge_copy(mapping: Mapping) -> dict:
+    result: dict = {}
+    _deep_merge(result, mapping)
+    return result
+
+
+def flatten(nested: Mapping, prefix: str = '') -> dict[str, object]:
+    """Flatten nested mappings into ROS 2 parameter names joined by dots.
+
+    Parameters
+    ----------
+    nested : Mapping
+        ``{'a': {'b': {'c': 1}}}``. Lists are values, not groups.
+    prefix : str, optional
+        Prepended to every name, ``prefix + '.' + name``.
+
+    Returns
+    -------
+    dict[str, object]
+        ``{'a.b.c': 1}``. An empty mapping gives no entry (ROS 2 has no empty group).
+
+    Raises
+    ------
+    ConfigError
+        A key is not a non-empty string.
+
+    """
+    if not isinstance(nested, Mapping):
+        raise TypeError(f'flatten() takes a mapping, got {type(nested).__name__}')
+    flat: dict[str, object] = {}
+    for key, value in nested.items():
+        if not isinstance(key, str) or not key:
+            raise ConfigError(_join(prefix, str(key)), value,
+                              'parameter names must be non-empty strings')
+        name = _join(prefix, key)
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, name))
+        else:
+            flat[name] = value
+    return flat
+
+
+def unflatten(flat: Mapping[str, object]) -> dict:
+    """Invert :func:`flatten`: ``{'a.b.c': 1}`` becomes ``{'a': {'b': {'c': 1}}}``.
+
+    Raises
+    ------
+    ConfigError
+        A name has an empty segment (``'a..b'``), or one name is both a value and the
+        group of another (``'a'`` and ``'a.b'``).
+
+    """
+    if not isinstance(flat, Mapping):
+        raise TypeError(f'unflatten() takes a mapping, got {type(flat).__name__}')
+    nested: dict = {}
+    for name, value in flat.items():
+        _set_path(nested, name, copy.deepcopy(value))
+    return nested
+
+
+def _set_path(nested: dict, name: object, value: object) -> None:
+    """Set ``nested[a][b][c] = value`` for ``name`` 'a.b.c', creating groups."""
+    if not isinstance(name, str) or not all(name.split('.')):
+        raise ConfigError(str(name), value,
+                          'parameter names are non-empty dot-separated segments')
+    *groups, last = name.split('.')
+    node = nested
+    for depth, segment in enumerate(groups):
+        child = node.setdefault(segment, {})
+        if not isinstance(child, dict):
+            group = '.'.join(groups[:depth + 1])
+            raise ConfigError(name, value,
+                              f"'{group}' is already a value, so it cannot hold '{name}'")
+        node = child
+    if isinstance(node.get(last), dict) and not isinstance(value, Mapping):
+        raise ConfigError(name, value, f"'{name}' is already a group of parameters")
+    node[last] = value
+
+
+def apply_overrides(nested: Mapping, overrides: Sequence[str]) -> dict:
+    """Return a copy of ``nested`` with ``'a.b.c=value'`` overrides applied in order.
+
+    Parameters
+    ----------
+    nested : Mapping
+        The merged configuration; it is not modified.
+    overrides : sequence of str
+        ``'controller.type=smc'``, ``'sim.seed=3'``, ``'vehicle.tau_max=[1.0, 2.0, 3.0]'``.
+        The value is YAML, typed as in the parameter files; groups are created as needed,
+        and an override replaces the whole value at its name.
+
+    Returns
+    -------
+    dict
+        The configuration with the overrides applied.
+
+    Raises
+    ------
+    ConfigError
+        An override has no ``=``, an invalid name, an empty or invalid YAML value, or
+        would turn a value into a group of parameters.
+
+    """
+    if isinstance(overrides, (str, bytes)):
+        raise TypeError(f'apply_overrides() takes a sequence of overrides: [{overrides!r}]')
+    result = _deep_merge_copy(nested)
+    for override in overrides:
+        if not isinstance(override, str) or '=' not in override:
+            raise ConfigError('override', override, "expected 'name=value', e.g. sim.seed=3")
+        name, _, text = override.partition('=')
+        name = name.strip()
+        if not name or not all(_SEGMENT.match(segment) for segment in name.split('.')):
+            raise ConfigError('override', override,
+                              "the name before '=' is dot-separated segments of letters, "
+                              'digits and _')
+        if not text.strip():
+            raise ConfigError(name, text, "no value after '=' (write '' for an empty string)")
+        try:
+            value = _yaml_load(text)
+        except yaml.YAMLError as error:
+            problem = getattr(error, 'problem', None) or 'invalid YAML'
+            raise ConfigError(name, text, f'value is not valid YAML: {problem}') from error
+        _set_path(result, name, value)
+    return result
+
+
+def config_sha256(nested: Mapping) -> str:
+    """Return the SHA-256 (hex) of the configuration's canonical JSON form.
+
+    Keys are sorted and floats written with ``repr``, so two equal configurations hash
+    alike whatever their key order, and ``1`` and ``1.0`` (different ROS 2 types) do not.
+
+    Raises
+    ------
+    TypeError
+        A value is not JSON data (str, int, float, bool, None, list, mapping).
+
+    """
+    canonical = json.dumps(nested, sort_keys=True, separators=(',', ':'),
+                           ensure_ascii=False, default=_not_json)
+    return hashlib.sha256(canonical.encode('utf-8')).hexdigest()
+
+
+def _not_json(value: object) -> object:
+    if isinstance(value, Mapping):
+        return dict(value)
+    raise TypeError(f'config_sha256(): {type(value).__name__} value {value!r} is not '
+                    'configuration data')
+
+
+def find_share_file(relative: str) -> pathlib.Path:
+    """Locate a package data file such as ``'config/paper_spiral.yaml'``.
+
+    Looked for, in order: the source tree (this checkout, when it holds ``package.xml``),
+    ``<sys.prefix>/share/auv_nacfb`` (a pip install into a venv), and the package's
+    share directory in the ament index (a colcon / ROS 2 install).
+
+    Raises
+    ------
+    ValueError
+        ``relative`` is empty, absolute or leaves the package (``..``).
+    FileNotFoundError
+        The file is in none of these places; the message lists them.
+
+    """
+    rel = pathlib.PurePosixPath(str(relative))
+    if not str(relative) or rel.is_absolute() or '..' in rel.parts:
+        raise ValueError(f'find_share_file() takes a path inside the package, got {relative!r}')
+    candidates = []
+    source_root = pathlib.Path(__file__).resolve().parents[1]
+    if (source_root / 'package.xml').is_file():
+        candidates.append(source_root / rel)
+    candidates.append(pathlib.Path(sys.prefix) / 'share' / PACKAGE_NAME / rel)
+    ament_share = _ament_share_directory()
+    if ament_share is not None:
+        candidates.append(ament_share / rel)
+    for candidate in candidates:
+        if candidate.exists():
+            return candidate
+    looked = ', '.join(str(candidate) for candidate in candidates)
+    if ament_share is None:
+        looked += f" and the ament index (no package '{PACKAGE_NAME}' found)"
+    raise FileNotFoundError(f"{PACKAGE_NAME} data file '{rel}' not found; looked in: {looked}")
+
+
+def _ament_share_directory() -> pathlib.Path | None:
+    try:
+        from ament_index_python.packages import (
+            PackageNotFoundError,
+            get_package_share_directory,
+        )
+    except ImportError:
+        return None
+    try:
+        return pathlib.Path(get_package_share_directory(PACKAGE_NAME))
+    except (PackageNotFoundError, ValueError, OSError):
+        return None
+
+
+def _join(prefix: str, key: str) -> str:
+    return f'{prefix}.{key}' if prefix else key
+
+
+def _kind(value: object) -> str:
+    if value is None:
+        return 'null'
+    if isinstance(value, Mapping) and not value:
+        return 'an empty mapping'
+    return type(value).__name__

@@ -1,0 +1,69 @@
+"""Packaging of auv_nacfb, laid out like ros2/demos demo_nodes_py."""
+
+import re
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE_NAME = 'auv_nacfb'
+
+# --- ROS 2 executables ------------------------------------------------------------------------
+# One 'name = auv_nacfb.ros.<module>:main' per node, run by `ros2 run auv_nacfb <name>`
+# (setup.cfg puts the scripts in lib/auv_nacfb). Planned: plant_sim, path_guidance,
+# nacfb_controller, disturbance_generator, bag_recorder.
+ROS_EXECUTABLES = []
+# ----------------------------------------------------------------------------------------------
+
+
+def read_version() -> str:
+    """Return ``__version__`` from auv_nacfb/__init__.py without importing the package."""
+    with open(f'{PACKAGE_NAME}/__init__.py', encoding='utf-8') as init_file:
+        match = re.search(r"^__version__ = '([^']+)'$", init_file.read(), re.MULTILINE)
+    if match is None:
+        raise RuntimeError(f"no __version__ = '...' line in {PACKAGE_NAME}/__init__.py")
+    return match.group(1)
+
+
+def share_files(destination: str, pattern: str) -> list:
+    """Return ``[(destination, files)]`` for the files matching ``pattern``, or ``[]``."""
+    files = sorted(glob(pattern))
+    return [(destination, files)] if files else []
+
+
+setup(
+    name=PACKAGE_NAME,
+    version=read_version(),
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE_NAME}']),
+        (f'share/{PACKAGE_NAME}', ['package.xml']),
+        *share_files(f'share/{PACKAGE_NAME}/config', 'config/*.yaml'),
+        *share_files(f'share/{PACKAGE_NAME}/config/sweeps', 'config/sweeps/*.yaml'),
+        *share_files(f'share/{PACKAGE_NAME}/msg_defs', 'msg_defs/*.yaml'),
+    ],
+    python_requires='>=3.11',
+    # Unpinned on purpose: the tested pins live in requirements.txt.
+    install_requires=[
+        'numpy',
+        'scipy',
+        'PyYAML',
+        'rosbags',
+        'mcap',
+        'mcap-ros2-support',
+        'matplotlib',
+    ],
+    zip_safe=True,
+    maintainer='auv_nacfb developers',
+    maintainer_email='auv_nacfb@example.com',
+    description=(
+        '3D path following of an underactuated AUV with neuro-adaptive command filtered '
+        'backstepping (NACFB), over ROS 2'
+    ),
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'auv-nacfb = auv_nacfb.cli:main',
+            *ROS_EXECUTABLES,
+        ],
+    },
+)
