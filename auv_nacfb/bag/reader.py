@@ -1,0 +1,341 @@
+"""Read a run bag (rosbag2 MCAP directory) back into a :class:`~auv_nacfb.core.runlog.RunLog`.
+
+Rows are the ``/auv/odom`` messages in stamp order; the other per-step topics are matched
+to them by stamp (header stamp for the stamped messages, log time for the
+``Float64MultiArray`` topics), a row without a matching message stays NaN. ``t`` comes
+from the float64 ``t`` entry of ``/auv/path_error`` (exact), else from the odom stamps;
+theta and psi are decoded from the odom quaternion (psi unwrapped to be continuous).
+
+Messages whose bytes have the writer's fixed layout are decoded with numpy in one go; any
+other message falls back to rosbags' deserialiser.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from rosbags.highlevel import AnyReader, AnyReaderError
+
+from auv_nacfb.bag.writer import (
+    RUN_INFO_KEY,
+    CdrLayout,
+    float64_multi_array_layout,
+    odometry_layout,
+    typestore,
+    wrench_stamped_layout,
+)
+from auv_nacfb.contract import Contract, load_contract
+from auv_nacfb.core.runlog import PATH_ERROR_LABELS, STATE_LABELS, RunLog
+
+_NS_PER_S = 1_000_000_000
+
+
+@dataclass
+class RunBag:
+    """A run read from a bag.
+
+    Attributes
+    ----------
+    log : RunLog
+        The arrays, one row per ``/auv/odom`` message; ``log.metadata`` is ``metadata``.
+    desired_path : np.ndarray
+        (M, 3) desired path points in world_ned, m ((0, 3) if the bag has none).
+    metadata : dict
+        The run metadata (``/auv/run_info``, else metadata.yaml custom_data, else {}).
+    topic_counts : dict[str, int]
+        Messages per topic, as the bag's index reports them.
+    """
+
+    log: RunLog
+    desired_path: np.ndarray
+    metadata: dict
+    topic_counts: dict[str, int]
+
+
+def pitch_yaw_from_quaternion(quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pitch theta and yaw psi of q = Rz(psi) Ry(theta) Rx(phi), in rad.
+
+    Parameters
+    ----------
+    quaternion : np.ndarray
+        (..., 4) as (x, y, z, w).
+
+    Returns
+    -------
+    theta, psi : np.ndarray
+        theta in [-pi/2, pi/2] (atan2 form, accurate near the poles), psi in (-pi, pi].
+    """
+    x, y, z, w = np.moveaxis(np.asarray(quaternion, dtype=float), -1, 0)
+    cos_sin_psi = 2.0 * (w * z + x * y)
+    cos_cos_psi = 1.0 - 2.0 * (y * y + z * z)
+    theta = np.arctan2(2.0 * (w * y - x * z), np.hypot(cos_cos_psi, cos_sin_psi))
+    return theta, np.arctan2(cos_sin_psi, cos_cos_psi)
+
+
+def _bag_error(path: Path, what: str) -> ValueError:
+    return ValueError(f'{path} is not a readable auv_nacfb run bag: {what}')
+
+
+def _stacked(raws: list[bytes]) -> np.ndarray | None:
+    """(K, size) uint8 if all messages have the same length, else None."""
+    if not raws or len({len(raw) for raw in raws}) != 1:
+        return None
+    return np.frombuffer(b''.join(raws), dtype=np.uint8).reshape(len(raws), len(raws[0]))
+
+
+def _fast(layout: CdrLayout, raws: list[bytes]) -> dict[str, np.ndarray] | None:
+    stacked = _stacked(raws)
+    return None if stacked is None else layout.unpack(stacked)
+
+
+def _stamp_ns(header: Any) -> int:
+    return int(header.stamp.sec) * _NS_PER_S + int(header.stamp.nanosec)
+
+
+def _decode_odometry(reader: AnyReader, msgtype: str, raws: list[bytes]
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Odometry -> stamps (K,) ns, pose (K, 7) xyz + quaternion xyzw, twist (K, 6)."""
+    first = reader.deserialize(raws[0], msgtype)
+    slots = _fast(odometry_layout(first.header.frame_id, first.child_frame_id), raws)
+    if slots is not None:
+        return _stamps(slots), slots['pose'], slots['twist']
+    stamps = np.empty(len(raws), dtype=np.int64)
+    pose, twist = np.empty((len(raws), 7)), np.empty((len(raws), 6))
+    for k, raw in enumerate(raws):
+        msg = reader.deserialize(raw, msgtype)
+        p, o = msg.pose.pose.position, msg.pose.pose.orientation
+        lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+        stamps[k] = _stamp_ns(msg.header)
+        pose[k] = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+        twist[k] = (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
+    return stamps, pose, twist
+
+
+def _decode_wrench(reader: AnyReader, msgtype: str, raws: list[bytes]
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """WrenchStamped -> stamps (K,) ns, wrench (K, 6) force xyz, torque xyz."""
+    first = reader.deserialize(raws[0], msgtype)
+    slots = _fast(wrench_stamped_layout(first.header.frame_id), raws)
+    if slots is not None:
+        return _stamps(slots), slots['wrench']
+    stamps = np.empty(len(raws), dtype=np.int64)
+    wrench = np.empty((len(raws), 6))
+    for k, raw in enumerate(raws):
+        msg = reader.deserialize(raw, msgtype)
+        f, m = msg.wrench.force, msg.wrench.torque
+        stamps[k] = _stamp_ns(msg.header)
+        wrench[k] = (f.x, f.y, f.z, m.x, m.y, m.z)
+    return stamps, wrench
+
+
+def _decode_array(reader: AnyReader, msgtype: str, raws: list[bytes], where: str
+                  ) -> tuple[tuple[str, ...], np.ndarray]:
+    """Float64MultiArray -> labels of dim[0], data (K, n)."""
+    first = reader.deserialize(raws[0], msgtype)
+    if len(first.layout.dim) != 1:
+        raise ValueError(f'{where}: expected one layout dimension, got {len(first.layout.dim)}')
+    labels = tuple(first.layout.dim[0].label.split(','))
+    slots = _fast(float64_multi_array_layout(labels), raws)
+    if slots is not None:
+        return labels, slots['data'].reshape(len(raws), len(labels))
+    data = np.full((len(raws), len(labels)), np.nan)
+    for k, raw in enumerate(raws):
+        values = reader.deserialize(raw, msgtype).data
+        if len(values) != len(labels):
+            raise ValueError(f'{where}: message {k} has {len(values)} values for '
+                             f'{len(labels)} labels')
+        data[k] = values
+    return labels, data
+
+
+def _stamps(slots: dict[str, np.ndarray]) -> np.ndarray:
+    return slots['sec'].astype(np.int64) * _NS_PER_S + slots['nanosec'].astype(np.int64)
+
+
+def _rows_of(row_stamps: np.ndarray, stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row indices of the messages whose stamp equals an odom stamp, and which ones do."""
+    index = np.clip(np.searchsorted(row_stamps, stamps), 0, len(row_stamps) - 1)
+    found = row_stamps[index] == stamps
+    return index[found], found
+
+
+def _columns(labels: tuple[str, ...], wanted: tuple[str, ...]) -> list[int | None]:
+    return [labels.index(name) if name in labels else None for name in wanted]
+
+
+def _metadata(reader: AnyReader, raws: dict[str, list[bytes]], run_info: str, msgtype: str,
+              bag_path: Path) -> dict:
+    if raws.get(run_info):
+        text = reader.deserialize(raws[run_info][0], msgtype).data
+    else:
+        info = yaml.safe_load((bag_path / 'metadata.yaml').read_text(encoding='utf-8'))
+        custom = info['rosbag2_bagfile_information'].get('custom_data') or {}
+        text = custom.get(RUN_INFO_KEY, '{}')
+    try:
+        metadata = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise _bag_error(bag_path, f'run info is not JSON ({err})') from None
+    return metadata if isinstance(metadata, dict) else {'run_info': metadata}
+
+
+def read_run_bag(path: str | Path, contract: Contract | None = None) -> RunBag:
+    """Read a run bag written by :func:`~auv_nacfb.bag.writer.write_run_bag` (or recorded live).
+
+    Parameters
+    ----------
+    path : str or Path
+        The rosbag2 directory.
+    contract : Contract, optional
+        The topic contract; by default :func:`~auv_nacfb.contract.load_contract`.
+
+    Returns
+    -------
+    RunBag
+
+    Raises
+    ------
+    ValueError
+        If ``path`` is not a rosbag2 directory or has no ``/auv/odom`` messages; the
+        message names the path and what is missing.
+    """
+    bag_path = Path(path)
+    if not (bag_path / 'metadata.yaml').is_file():
+        raise _bag_error(bag_path, 'no metadata.yaml (not a rosbag2 directory)')
+    contract = contract or load_contract()
+    spec = {key: contract.topic(key) for key in
+            ('odom', 'wrench_cmd', 'wrench_applied', 'disturbance', 'path_error',
+             'controller_state', 'desired_path', 'run_info')}
+    try:
+        with AnyReader([bag_path], default_typestore=typestore()) as reader:
+            types = {c.topic: c.msgtype for c in reader.connections}
+            counts = Counter()
+            for connection in reader.connections:
+                counts[connection.topic] += connection.msgcount
+            odom = spec['odom'].name
+            if counts.get(odom, 0) == 0:
+                raise _bag_error(bag_path, f'no {odom} messages (topics: {sorted(counts)})')
+            raws: dict[str, list[bytes]] = {topic: [] for topic in counts}
+            times: dict[str, list[int]] = {topic: [] for topic in counts}
+            for connection, timestamp, raw in reader.messages():
+                raws[connection.topic].append(raw)
+                times[connection.topic].append(timestamp)
+            run = _rebuild(reader, spec, types, raws, times, bag_path)
+            metadata = _metadata(reader, raws, spec['run_info'].name,
+                                 types.get(spec['run_info'].name, ''), bag_path)
+            desired_path = _desired_path(reader, raws.get(spec['desired_path'].name),
+                                         types.get(spec['desired_path'].name, ''))
+    except AnyReaderError as err:
+        raise _bag_error(bag_path, str(err)) from None
+    run.metadata = metadata
+    return RunBag(log=run, desired_path=desired_path, metadata=metadata,
+                  topic_counts=dict(counts))
+
+
+def _desired_path(reader: AnyReader, raws: list[bytes] | None, msgtype: str) -> np.ndarray:
+    if not raws:
+        return np.empty((0, 3))
+    poses = reader.deserialize(raws[-1], msgtype).poses
+    points = np.empty((len(poses), 3))
+    for k, pose in enumerate(poses):
+        p = pose.pose.position
+        points[k] = (p.x, p.y, p.z)
+    return points
+
+
+def _rebuild(reader: AnyReader, spec: dict, types: dict[str, str], raws: dict[str, list[bytes]],
+             times: dict[str, list[int]], bag_path: Path) -> RunLog:
+    odom = spec['odom'].name
+    stamps, pose, twist = _decode_odometry(reader, types[odom], raws[odom])
+    order = np.argsort(stamps, kind='stable')
+    stamps, pose, twist = stamps[order], pose[order], twist[order]
+    if np.any(np.diff(stamps) <= 0):
+        raise _bag_error(bag_path, f'{odom} stamps are not unique')
+
+    state_topic = spec['controller_state'].name
+    telemetry_labels: tuple[str, ...] = ()
+    telemetry = None
+    if raws.get(state_topic):
+        labels, telemetry = _decode_array(reader, types[state_topic], raws[state_topic],
+                                          f'{bag_path} {state_topic}')
+        telemetry_labels = labels[1:] if labels[:1] == ('t',) else labels
+        telemetry = telemetry[:, 1:] if labels[:1] == ('t',) else telemetry
+
+    rows = len(stamps)
+    log = RunLog.allocate(rows, telemetry_labels)
+    log.n = rows
+    log.t[:] = stamps / _NS_PER_S
+    ix = {label: i for i, label in enumerate(STATE_LABELS)}
+    log.state[:, [ix['x'], ix['y'], ix['z']]] = pose[:, :3]
+    theta, psi = pitch_yaw_from_quaternion(pose[:, 3:7])
+    log.state[:, ix['theta']] = theta
+    log.state[:, ix['psi']] = np.unwrap(psi)
+    log.state[:, [ix['u'], ix['v'], ix['w']]] = twist[:, :3]
+    log.state[:, [ix['q'], ix['r']]] = twist[:, 4:6]
+
+    for key, target, columns in (('wrench_cmd', log.tau_cmd, [0, 4, 5]),
+                                 ('wrench_applied', log.tau_applied, [0, 4, 5]),
+                                 ('disturbance', log.disturbance, [0, 1, 2, 4, 5])):
+        topic = spec[key].name
+        if raws.get(topic):
+            wrench_stamps, wrench = _decode_wrench(reader, types[topic], raws[topic])
+            index, found = _rows_of(stamps, wrench_stamps)
+            target[index] = wrench[found][:, columns]
+
+    if telemetry is not None:
+        index, found = _rows_of(stamps, np.asarray(times[state_topic], dtype=np.int64))
+        log.telemetry[index] = telemetry[found]
+
+    error_topic = spec['path_error'].name
+    if raws.get(error_topic):
+        labels, data = _decode_array(reader, types[error_topic], raws[error_topic],
+                                     f'{bag_path} {error_topic}')
+        index, found = _rows_of(stamps, np.asarray(times[error_topic], dtype=np.int64))
+        data = data[found]
+        for j, column in enumerate(_columns(labels, PATH_ERROR_LABELS)):
+            if column is not None:
+                log.path_error[index, j] = data[:, column]
+        if 't' in labels:
+            # The float64 t is exact; the stamp is t rounded to the nanosecond.
+            log.t[index] = data[:, labels.index('t')]
+    return log
+
+
+def read_with_mcap(path: str | Path) -> dict[str, int]:
+    """Count the messages per topic with the ``mcap`` package alone, decoding every one.
+
+    Shows that the bag opens without rosbags: ``mcap.reader.make_reader`` with the
+    ``mcap_ros2`` decoder (which uses the schemas stored in the file).
+
+    Parameters
+    ----------
+    path : str or Path
+        The rosbag2 directory (its single ``.mcap``) or a ``.mcap`` file.
+
+    Returns
+    -------
+    dict[str, int]
+        Topic -> number of messages decoded.
+    """
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    path = Path(path)
+    if path.is_dir():
+        files = sorted(path.glob('*.mcap'))
+        if len(files) != 1:
+            raise ValueError(f'{path}: expected one .mcap file, found {len(files)}')
+        path = files[0]
+    counts: Counter[str] = Counter()
+    with path.open('rb') as stream:
+        for item in make_reader(stream, decoder_factories=[DecoderFactory()]
+                                ).iter_decoded_messages(log_time_order=False):
+            if item.decoded_message is None:
+                raise ValueError(f'{path}: message on {item.channel.topic} did not decode')
+            counts[item.channel.topic] += 1
+    return dict(counts)

@@ -1,0 +1,81 @@
+"""The record of one closed-loop run: preallocated arrays, one row per control step."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+STATE_LABELS = ('x', 'y', 'z', 'theta', 'psi', 'u', 'v', 'w', 'q', 'r')
+STATE_UNITS = ('m', 'm', 'm', 'rad', 'rad', 'm/s', 'm/s', 'm/s', 'rad/s', 'rad/s')
+TAU_LABELS = ('tau_u', 'tau_q', 'tau_r')
+TAU_UNITS = ('N', 'N m', 'N m')
+DISTURBANCE_LABELS = ('d_u', 'd_v', 'd_w', 'd_q', 'd_r')
+DISTURBANCE_UNITS = ('N', 'N', 'N', 'N m', 'N m')
+# Same order as msg_defs/contract.yaml topics.path_error.labels, without the leading 't'.
+PATH_ERROR_LABELS = ('s', 'e', 'h', 'theta_e', 'psi_e', 'theta_f', 'psi_f',
+                     'theta_f_dot', 'psi_f_dot', 'u_r', 'path_parameter')
+PATH_ERROR_UNITS = ('m', 'm', 'm', 'rad', 'rad', 'rad', 'rad', 'rad/s', 'rad/s', 'm/s', '1')
+
+
+@dataclass
+class RunLog:
+    """Arrays of a run, row k holding the values at t[k] = k * dt.
+
+    Row k: the state x(t_k), the path errors computed from it, the command the controller
+    computed from them, the wrench the plant applied over [t_k, t_k+1) after saturation,
+    the disturbance held over that interval, and the controller's telemetry.
+
+    Attributes
+    ----------
+    t : (N,) s
+    state : (N, 10) see STATE_LABELS
+    path_error : (N, 11) see PATH_ERROR_LABELS
+    tau_cmd, tau_applied : (N, 3) N, N m, N m
+    disturbance : (N, 5) N, N m
+    telemetry : (N, M) labels in telemetry_labels (controller specific)
+    """
+
+    t: np.ndarray
+    state: np.ndarray
+    path_error: np.ndarray
+    tau_cmd: np.ndarray
+    tau_applied: np.ndarray
+    disturbance: np.ndarray
+    telemetry: np.ndarray
+    telemetry_labels: tuple[str, ...]
+    metadata: dict = field(default_factory=dict)
+    n: int = 0
+
+    @classmethod
+    def allocate(cls, n_steps: int, telemetry_labels: tuple[str, ...],
+                 metadata: dict | None = None) -> RunLog:
+        """Preallocate a log of ``n_steps`` rows, filled with NaN."""
+        def nan(*shape: int) -> np.ndarray:
+            return np.full(shape, np.nan)
+        return cls(t=nan(n_steps), state=nan(n_steps, len(STATE_LABELS)),
+                   path_error=nan(n_steps, len(PATH_ERROR_LABELS)),
+                   tau_cmd=nan(n_steps, 3), tau_applied=nan(n_steps, 3),
+                   disturbance=nan(n_steps, len(DISTURBANCE_LABELS)),
+                   telemetry=nan(n_steps, len(telemetry_labels)),
+                   telemetry_labels=tuple(telemetry_labels), metadata=dict(metadata or {}))
+
+    def trimmed(self) -> RunLog:
+        """Return the log cut to the ``n`` rows actually written (a run that stopped early)."""
+        k = self.n
+        return RunLog(self.t[:k], self.state[:k], self.path_error[:k], self.tau_cmd[:k],
+                      self.tau_applied[:k], self.disturbance[:k], self.telemetry[:k],
+                      self.telemetry_labels, dict(self.metadata), k)
+
+    def column(self, name: str) -> np.ndarray:
+        """One named signal of any group (state, path error, tau, disturbance, telemetry)."""
+        for labels, array in ((STATE_LABELS, self.state), (PATH_ERROR_LABELS, self.path_error),
+                              (DISTURBANCE_LABELS, self.disturbance),
+                              (self.telemetry_labels, self.telemetry)):
+            if name in labels:
+                return array[:, labels.index(name)]
+        if name in TAU_LABELS:
+            return self.tau_applied[:, TAU_LABELS.index(name)]
+        if name.endswith('_cmd') and name[:-4] in TAU_LABELS:
+            return self.tau_cmd[:, TAU_LABELS.index(name[:-4])]
+        raise KeyError(f'no signal named {name!r} in this run')

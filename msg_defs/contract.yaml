@@ -1,0 +1,101 @@
+# The topic contract of auv_nacfb: the single source of truth for topics, types, field
+# mappings, units, frames and QoS. Nodes, the bag recorder/reader, the plots and the tests
+# read this file (auv_nacfb/contract.py); nothing else hard-codes a topic name.
+#
+# Conventions (DESIGN.md section 3): earth-fixed NED ("world_ned", z down) and body FRD
+# ("base_link_frd"); state x = [x, y, z, theta, psi, u, v, w, q, r] in SI units and radians.
+# Roll is absent (5 DOF): orientation quaternions are built from (roll=0, pitch=theta,
+# yaw=psi) in the ZYX convention, q = Rz(psi) Ry(theta), the rotation body -> world.
+version: 1
+frames:
+  world: world_ned
+  body: base_link_frd
+qos_profiles:
+  state:   {reliability: reliable, durability: volatile, history: keep_last, depth: 10}
+  latched: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}
+  clock:   {reliability: reliable, durability: volatile, history: keep_last, depth: 1}
+topics:
+  odom:
+    name: /auv/odom
+    type: nav_msgs/msg/Odometry
+    qos: state
+    frame_id: world_ned
+    child_frame_id: base_link_frd
+    publisher: plant_sim            # or a vehicle driver
+    fields:
+      x:     {field: pose.pose.position.x, unit: m}
+      y:     {field: pose.pose.position.y, unit: m}
+      z:     {field: pose.pose.position.z, unit: m}
+      theta: {field: pose.pose.orientation, unit: rad, note: 'pitch of q = Rz(psi) Ry(theta)'}
+      psi:   {field: pose.pose.orientation, unit: rad, note: 'yaw of q = Rz(psi) Ry(theta)'}
+      u:     {field: twist.twist.linear.x, unit: m/s, note: body frame}
+      v:     {field: twist.twist.linear.y, unit: m/s, note: body frame}
+      w:     {field: twist.twist.linear.z, unit: m/s, note: body frame}
+      q:     {field: twist.twist.angular.y, unit: rad/s, note: body frame}
+      r:     {field: twist.twist.angular.z, unit: rad/s, note: body frame}
+  wrench_cmd:
+    name: /auv/wrench_cmd
+    type: geometry_msgs/msg/WrenchStamped
+    qos: state
+    frame_id: base_link_frd
+    publisher: nacfb_controller
+    fields:
+      tau_u: {field: wrench.force.x, unit: N}
+      tau_q: {field: wrench.torque.y, unit: N m}
+      tau_r: {field: wrench.torque.z, unit: N m}
+  wrench_applied:
+    name: /auv/wrench_applied
+    type: geometry_msgs/msg/WrenchStamped
+    qos: state
+    frame_id: base_link_frd
+    publisher: plant_sim
+    fields:
+      tau_u: {field: wrench.force.x, unit: N, note: after actuator saturation}
+      tau_q: {field: wrench.torque.y, unit: N m}
+      tau_r: {field: wrench.torque.z, unit: N m}
+  disturbance:
+    name: /auv/disturbance
+    type: geometry_msgs/msg/WrenchStamped
+    qos: state
+    frame_id: base_link_frd
+    publisher: disturbance_generator
+    fields:
+      d_u: {field: wrench.force.x, unit: N, note: 'enters eq (4) as -d/m'}
+      d_v: {field: wrench.force.y, unit: N}
+      d_w: {field: wrench.force.z, unit: N}
+      d_q: {field: wrench.torque.y, unit: N m}
+      d_r: {field: wrench.torque.z, unit: N m}
+  path_error:
+    name: /auv/path_error
+    type: std_msgs/msg/Float64MultiArray
+    qos: state
+    publisher: path_guidance
+    # layout.dim[0].label holds the labels below joined by ',', size = number of labels.
+    labels: [t, s, e, h, theta_e, psi_e, theta_f, psi_f, theta_f_dot, psi_f_dot, u_r, path_parameter]
+    units:  [s, m, m, m, rad, rad, rad, rad, rad/s, rad/s, m/s, '1']
+  desired_path:
+    name: /auv/desired_path
+    type: nav_msgs/msg/Path
+    qos: latched
+    frame_id: world_ned
+    publisher: path_guidance
+  controller_state:
+    name: /auv/controller/state
+    type: std_msgs/msg/Float64MultiArray
+    qos: state
+    publisher: nacfb_controller
+    # labels depend on the controller; they are carried in layout.dim[0].label (',' joined)
+    # and in the run metadata. Every controller starts with these common labels:
+    labels: [t, u_c, theta_c, psi_c, q_c, r_c, u_cf, theta_cf, psi_cf, q_cf, r_cf,
+             u_cf_dot, q_cf_dot, r_cf_dot, est_u, est_q, est_r]
+  clock:
+    name: /clock
+    type: rosgraph_msgs/msg/Clock
+    qos: clock
+    publisher: plant_sim
+  run_info:
+    name: /auv/run_info
+    type: std_msgs/msg/String
+    qos: latched
+    publisher: bag_recorder
+    note: JSON with the run metadata (resolved config, seed, controller, version, git revision)
