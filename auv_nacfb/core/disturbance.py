@@ -1,0 +1,61 @@
+"""Environmental disturbances, eq (47): d + T d_dot = K w.
+
+Each component is a first-order Gauss-Markov process driven by continuous-time Gaussian
+white noise w of unit intensity (E[w(t) w(t')] = delta(t - t')). Its stationary variance is
+K^2 / (2 T). The exact discretisation over a step dt (no Euler error, any dt) is::
+
+    d[k+1] = a d[k] + K sqrt((1 - a^2) / (2 T)) n[k],   a = exp(-dt / T),  n[k] ~ N(0, 1)
+
+The noise comes from an explicit ``numpy.random.Generator`` seeded from the configuration,
+drawn one (5,) vector per step, so a run is the same whoever steps it (batch or ROS node).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+
+@dataclass(frozen=True)
+class DisturbanceParams:
+    """K (N or N m per sqrt(Hz)... see module doc) and T (s) of eq (47), for u, v, w, q, r."""
+
+    gain: tuple[float, ...]
+    time_constant: tuple[float, ...]
+    enabled: bool = True
+
+
+class GaussMarkov:
+    """Exact discretisation of eq (47) for a fixed step ``dt``."""
+
+    def __init__(self, params: DisturbanceParams, dt: float) -> None:
+        self.params = params
+        k = np.asarray(params.gain, dtype=float)
+        tc = np.asarray(params.time_constant, dtype=float)
+        self.a = np.exp(-dt / tc)
+        self.b = k * np.sqrt((1.0 - self.a ** 2) / (2.0 * tc))
+        self.stationary_std = k / np.sqrt(2.0 * tc)
+        self.enabled = params.enabled
+
+    def initial(self, rng: np.random.Generator) -> np.ndarray:
+        """d(0): zero (the paper's runs start undisturbed); rng kept for a future option."""
+        del rng
+        return np.zeros(len(self.a))
+
+    def step(self, d: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """d[k+1] from d[k] and one standard normal draw ``noise`` (5,)."""
+        if not self.enabled:
+            return np.zeros_like(d)
+        return self.a * d + self.b * noise
+
+    def sequence(self, rng: np.random.Generator, n_steps: int) -> np.ndarray:
+        """d[0..n_steps-1] in one go: the same numbers as stepping with one draw per step."""
+        d = np.zeros((n_steps, len(self.a)))
+        if not self.enabled or n_steps < 2:
+            return d
+        noise = rng.standard_normal((n_steps - 1, len(self.a)))
+        for i in range(len(self.a)):
+            d[1:, i] = lfilter([self.b[i]], [1.0, -self.a[i]], noise[:, i])
+        return d

@@ -1,0 +1,93 @@
+"""Virtual-guidance path-following errors, eqs (5)-(11), and the virtual target law.
+
+The virtual reference point P sits on the path at parameter ``varpi`` (the paper calls it
+s, which it also uses for the along-track error; here ``s`` is always the error) and moves
+along the path at the reference speed u_r: ``v_F = [u_r, 0, 0]`` in the Serret-Frenet frame,
+so ``d varpi / dt = u_r / |p'(varpi)|``. At the end of a finite path P stops (u_r -> 0).
+
+Errors (6): ``[s, e, h] = R_b^n(theta, psi)^T (eta - eta_d)``: the vehicle's position relative
+to P, in BODY axes (as the paper defines them; |(s, e, h)| is the distance to P).
+Course angles (5): theta_F = -atan2(z_d', sqrt(x_d'^2 + y_d'^2)), psi_F = atan2(y_d', x_d')
+(atan2 instead of the paper's arctan of a ratio, so every quadrant is right).
+theta_e = theta - theta_F, psi_e = psi - psi_F wrapped to [-pi, pi).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from auv_nacfb.core.paths import Path
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(angle: float) -> float:
+    """Wrap an angle difference to [-pi, pi)."""
+    return (angle + math.pi) % TWO_PI - math.pi
+
+
+def parameter_rate(path: Path, varpi: float, u_r: float) -> float:
+    """D varpi/dt that moves P at speed u_r along the path (0 past its ends)."""
+    if (varpi >= path.s_max and u_r > 0.0) or (varpi <= path.s_min and u_r < 0.0):
+        return 0.0
+    _, (dx, dy, dz), _ = path.derivatives(varpi)
+    return u_r / math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+def advance_parameter(path: Path, varpi: float, u_r: float, dt: float) -> float:
+    """Move P for ``dt`` seconds: RK4 on d varpi/dt = u_r/|p'(varpi)|, clamped to the path."""
+    k1 = parameter_rate(path, varpi, u_r)
+    k2 = parameter_rate(path, varpi + 0.5 * dt * k1, u_r)
+    k3 = parameter_rate(path, varpi + 0.5 * dt * k2, u_r)
+    k4 = parameter_rate(path, varpi + dt * k3, u_r)
+    nxt = varpi + dt / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
+    return min(max(nxt, path.s_min), path.s_max)
+
+
+def path_errors(path: Path, varpi: float, x: Sequence[float], u_r: float) -> tuple[float, ...]:
+    """Path-following errors of state ``x`` with respect to P = p(varpi).
+
+    Parameters
+    ----------
+    path : Path
+    varpi : float
+        Path parameter of the virtual target P.
+    x : sequence of 10 floats
+        Vehicle state [x, y, z, theta, psi, u, v, w, q, r].
+    u_r : float
+        Commanded speed of P along the path, m/s.
+
+    Returns
+    -------
+    tuple of 11 floats
+        (s, e, h, theta_e, psi_e, theta_F, psi_F, theta_F_dot, psi_F_dot, u_r_eff, varpi), in
+        m, rad, rad/s and m/s; the order of ``runlog.PATH_ERROR_LABELS``. ``u_r_eff`` is the
+        actual speed of P (0 once P has reached the end of a finite path).
+    """
+    px, py, pz, theta, psi = x[0], x[1], x[2], x[3], x[4]
+    (xd, yd, zd), (dx, dy, dz), (ddx, ddy, ddz) = path.derivatives(varpi)
+    rho2 = dx * dx + dy * dy
+    rho = math.sqrt(rho2)
+    speed2 = rho2 + dz * dz
+    rate = parameter_rate(path, varpi, u_r)
+    u_r_eff = rate * math.sqrt(speed2)
+    # eq (5) and its time derivative through d varpi/dt
+    theta_f = -math.atan2(dz, rho)
+    psi_f = math.atan2(dy, dx)
+    if rho2 > 0.0:
+        drho = (dx * ddx + dy * ddy) / rho
+        theta_f_dot = -(rho * ddz - dz * drho) / speed2 * rate
+        psi_f_dot = (dx * ddy - dy * ddx) / rho2 * rate
+    else:  # vertical tangent: psi_F undefined, keep it still
+        theta_f_dot = 0.0
+        psi_f_dot = 0.0
+    # eq (6): body-axis components of eta - eta_d, R_b^n = Rz(psi) Ry(theta)
+    ex, ey, ez = px - xd, py - yd, pz - zd
+    ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+    horizontal = cp * ex + sp * ey
+    s = ct * horizontal - st * ez
+    e = -sp * ex + cp * ey
+    h = st * horizontal + ct * ez
+    return (s, e, h, theta - theta_f, wrap_angle(psi - psi_f), theta_f, psi_f,
+            theta_f_dot, psi_f_dot, u_r_eff, varpi)
