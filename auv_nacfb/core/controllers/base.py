@@ -1,0 +1,134 @@
+"""The interface every controller implements, and the kinematic laws they share.
+
+A controller is an immutable object holding its parameters; its dynamic state ``z`` is an
+explicit value owned by the caller (the in-process loop or the ROS node)::
+
+    z = controller.initial_state(state, err)
+    z, tau, telemetry = controller.step(z, state, err)      # once per control step dt
+
+``state`` is the measured vehicle state (10 floats) and ``err`` the guidance output of
+``guidance.path_errors`` (11 floats). ``tau`` is the commanded [tau_u, tau_q, tau_r].
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+#: Telemetry every controller publishes first (msg_defs/contract.yaml controller_state).
+COMMON_TELEMETRY = ('u_c', 'theta_c', 'psi_c', 'q_c', 'r_c', 'u_cf', 'theta_cf', 'psi_cf',
+                    'q_cf', 'r_cf', 'u_cf_dot', 'q_cf_dot', 'r_cf_dot', 'est_u', 'est_q',
+                    'est_r')
+
+
+class Controller(abc.ABC):
+    """A path-following controller for the 5-DOF underactuated AUV."""
+
+    name: str = ''
+    telemetry_labels: tuple[str, ...] = COMMON_TELEMETRY
+
+    @abc.abstractmethod
+    def initial_state(self, state: Sequence[float], err: Sequence[float]) -> Any:
+        """Return the controller state at t = 0, given the first measurement."""
+
+    @abc.abstractmethod
+    def step(self, z: Any, state: Sequence[float], err: Sequence[float]
+             ) -> tuple[Any, np.ndarray, np.ndarray]:
+        """(next state, commanded tau (3,), telemetry (len(telemetry_labels),))."""
+
+
+def position_virtual_controls(s: float, e: float, h: float, u_r: float, sigma_1: float,
+                              sigma_2: float, sigma_3: float) -> tuple[float, float, float]:
+    """Eq (14): the virtual surge speed, pitch and heading errors (u_c, theta_c, psi_c).
+
+    theta_c = arcsin(sigma_2 h / sqrt(1 + (sigma_2 h)^2)) = atan(sigma_2 h) and
+    psi_c = -atan(sigma_3 e). With the sign-corrected error model (docs/derivation.md) they
+    make dV1/dt = -sigma_1 s^2 - u_r cos(theta_c) sigma_3 e^2 / sqrt(1 + (sigma_3 e)^2)
+    - u_r sigma_2 h^2 / sqrt(1 + (sigma_2 h)^2) + e v + h w, eq (15).
+    """
+    theta_c = math.atan(sigma_2 * h)
+    psi_c = -math.atan(sigma_3 * e)
+    u_c = -sigma_1 * s + u_r * math.cos(theta_c) * math.cos(psi_c)
+    return u_c, theta_c, psi_c
+
+
+def scheduled_gains(s: float, sigma_2: float, sigma_3: float, coupling_limit: float
+                    ) -> tuple[float, float]:
+    """Eq (14)'s pitch and heading gains scheduled on |s|: sigma / (1 + sigma |s| / rho).
+
+    With the paper's body-axis errors, h and e depend on the vehicle's own attitude with a
+    lever arm s (dh/dtheta ~ s, de/dpsi ~ -s), so theta_c = atan(sigma_2 h) moves with theta
+    at the rate sigma_2 s / (1 + (sigma_2 h)^2). Far along-track from P (sigma |s| > 1) the
+    attitude loops become high-gain (s < 0) or change sign (s > 0) and the cascade with the
+    rate loops oscillates. The scheduled gain bounds |d theta_c / d theta| and
+    |d psi_c / d psi| by ``coupling_limit`` = rho for any s, equals sigma on the path (s = 0)
+    and stays positive, so eq (15) holds unchanged. rho = inf is the paper's constant sigma.
+    See docs/derivation.md, "Deviation D4".
+    """
+    if math.isinf(coupling_limit):
+        return sigma_2, sigma_3
+    a = abs(s) / coupling_limit
+    return sigma_2 / (1.0 + sigma_2 * a), sigma_3 / (1.0 + sigma_3 * a)
+
+
+def lyapunov_weight(v_s: float, v_e: float, v_h: float, scale: float) -> float:
+    """Gradient weight g = 1 / sqrt(1 + |vartheta|^2 / Delta^2) of the bounded V1.
+
+    V1 = Delta^2 (sqrt(1 + |vartheta|^2 / Delta^2) - 1) is the position Lyapunov function.
+
+    Near the path V1 ~ |vartheta|^2 / 2, the paper's eq (32); far from it the cross terms of
+    eq (40) (theta_bs, psi_bs, u_bs are g times the paper's) stay bounded by u_r Delta
+    instead of growing with the distance to P. ``scale = inf`` gives g = 1: the paper.
+    See docs/derivation.md, "Deviation D5".
+    """
+    if math.isinf(scale):
+        return 1.0
+    return 1.0 / math.sqrt(1.0 + (v_s * v_s + v_e * v_e + v_h * v_h) / (scale * scale))
+
+
+def _sinc(x: float) -> float:
+    return math.sin(x) / x if abs(x) > 1e-8 else 1.0 - x * x / 6.0
+
+
+def _cos_m1_over(x: float) -> float:
+    """(cos x - 1) / x, exact near 0."""
+    if abs(x) > 1e-8:
+        half = math.sin(0.5 * x)
+        return -2.0 * half * half / x
+    return -0.5 * x
+
+
+def coupling_vectors(theta_e: float, psi_e: float, theta_cf: float, psi_cf: float,
+                     u_r: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """b_theta, b_psi with G(theta_e, psi_e) - G(theta_cf, psi_cf) = b_theta th~ + b_psi ps~.
+
+    G(theta, psi) = u_r [cos theta cos psi, -cos theta sin psi, sin theta] is the virtual
+    target's velocity seen in body axes (eq 8, sign-corrected), th~ = theta_e - theta_cf and
+    ps~ = psi_e - psi_cf. These are the paper's C f(th~) and B f(ps~) of eq (18): the
+    difference quotients written with f = [(cos x - 1)/x, sin x / x] u_r, exact for any size
+    of the filter errors and smooth through zero.
+    """
+    th = theta_e - theta_cf
+    ps = math.remainder(psi_e - psi_cf, 2.0 * math.pi)
+    sinc_t, cm1_t = _sinc(th), _cos_m1_over(th)
+    sinc_p, cm1_p = _sinc(ps), _cos_m1_over(ps)
+    st, ct = math.sin(theta_cf), math.cos(theta_cf)
+    sp, cp = math.sin(psi_cf), math.cos(psi_cf)
+    dcos_t = -st * sinc_t + ct * cm1_t   # (cos(theta_cf + th) - cos theta_cf) / th
+    dsin_t = ct * sinc_t + st * cm1_t    # (sin(theta_cf + th) - sin theta_cf) / th
+    dcos_p = -sp * sinc_p + cp * cm1_p
+    dsin_p = cp * sinc_p + sp * cm1_p
+    cpe, spe = math.cos(psi_e), math.sin(psi_e)
+    b_theta = (u_r * cpe * dcos_t, -u_r * spe * dcos_t, u_r * dsin_t)
+    b_psi = (u_r * ct * dcos_p, -u_r * ct * dsin_p, 0.0)
+    return b_theta, b_psi
+
+
+def target_velocity_body(theta: float, psi: float, u_r: float) -> tuple[float, float, float]:
+    """G(theta, psi) of :func:`coupling_vectors`."""
+    ct = math.cos(theta)
+    return (u_r * ct * math.cos(psi), -u_r * ct * math.sin(psi), u_r * math.sin(theta))
