@@ -1,0 +1,97 @@
+"""Key performance indicators of a run, named and unit-tagged (UUV Simulator style)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_nacfb.core.runlog import TAU_LABELS, RunLog
+
+ERROR_LABELS = ('s', 'e', 'h', 'theta_e', 'psi_e')
+ERROR_UNITS = {'s': 'm', 'e': 'm', 'h': 'm', 'theta_e': 'rad', 'psi_e': 'rad'}
+#: Fraction of |tau_max| above which a sample counts as saturated (numerical tolerance).
+SATURATION_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class KpiSettings:
+    """How the KPIs are computed: convergence radius (m) and the steady window (s)."""
+
+    convergence_radius: float = 1.0
+    steady_window: tuple[float, float] = (100.0, 200.0)
+
+
+def convergence_time(t: np.ndarray, distance: np.ndarray, radius: float) -> float | None:
+    """Earliest t after which ``distance`` stays below ``radius`` (None if it never does)."""
+    outside = np.flatnonzero(distance >= radius)
+    if outside.size == 0:
+        return float(t[0])
+    last = outside[-1]
+    if last + 1 >= len(t):
+        return None
+    return float(t[last + 1])
+
+
+def compute_kpis(log: RunLog, tau_max: tuple[float, float, float],
+                 settings: KpiSettings = KpiSettings()) -> dict:
+    """Compute the ``kpi`` object of metrics.json (see README / docs/results.md for definitions).
+
+    - convergence_time_s: earliest t after which |(s, e, h)| < convergence_radius_m for good;
+    - rms / max_abs over the steady window [t0, t1] (clipped to the run);
+    - control_energy: integral of tau_applied^2 dt over the whole run (N^2 s, (N m)^2 s);
+    - saturated_fraction: fraction of steps at the actuator limit, whole run, and
+      ``saturated_after_30s``: fraction after t = 30 s;
+    - iae: integral of |error| dt over the whole run.
+    """
+    t = log.t
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    err = {name: log.column(name) for name in ERROR_LABELS}
+    distance = np.sqrt(err['s'] ** 2 + err['e'] ** 2 + err['h'] ** 2)
+    t0, t1 = settings.steady_window
+    t1 = min(t1, float(t[-1]))
+    window = (t >= t0) & (t <= t1)
+    if not window.any():
+        window = np.ones_like(t, dtype=bool)
+        t0 = float(t[0])
+    rms = {k: float(np.sqrt(np.mean(v[window] ** 2))) for k, v in err.items()}
+    max_abs = {k: float(np.max(np.abs(v[window]))) for k, v in err.items()}
+    iae = {k: float(np.sum(np.abs(v)) * dt) for k, v in err.items()}
+    energy, saturated, saturated_late = {}, {}, {}
+    late = t > 30.0
+    for i, name in enumerate(TAU_LABELS):
+        applied = log.tau_applied[:, i]
+        energy[name] = float(np.sum(applied ** 2) * dt)
+        at_limit = np.abs(log.tau_cmd[:, i]) >= tau_max[i] * (1.0 - SATURATION_TOLERANCE)
+        saturated[name] = float(np.mean(at_limit))
+        saturated_late[name] = float(np.mean(at_limit[late])) if late.any() else 0.0
+    return {
+        'convergence_time_s': convergence_time(t, distance, settings.convergence_radius),
+        'convergence_radius_m': settings.convergence_radius,
+        'steady_window_s': [float(t0), float(t1)],
+        'rms': rms,
+        'max_abs': max_abs,
+        'iae': iae,
+        'control_energy': energy,
+        'saturated_fraction': saturated,
+        'saturated_fraction_after_30s': saturated_late,
+        'units': {'rms': ERROR_UNITS, 'control_energy': {'tau_u': 'N^2 s', 'tau_q': 'N^2 m^2 s',
+                                                         'tau_r': 'N^2 m^2 s'}},
+    }
+
+
+def format_kpi_table(rows: list[tuple[str, dict]]) -> str:
+    """Format a Markdown table of the headline KPIs, one row per (label, kpi) pair."""
+    head = ('| run | conv. time (s) | rms s (m) | rms e (m) | rms h (m) | rms theta_e (deg) '
+            '| rms psi_e (deg) | max |e| (m) | max |h| (m) | sat. after 30 s |')
+    lines = [head, '|' + '---|' * 10]
+    for label, kpi in rows:
+        conv = kpi['convergence_time_s']
+        rms, mx = kpi['rms'], kpi['max_abs']
+        sat = max(kpi['saturated_fraction_after_30s'].values())
+        lines.append(
+            f"| {label} | {'never' if conv is None else f'{conv:.1f}'} | {rms['s']:.3f} | "
+            f"{rms['e']:.3f} | {rms['h']:.3f} | {math.degrees(rms['theta_e']):.3f} | "
+            f"{math.degrees(rms['psi_e']):.3f} | {mx['e']:.3f} | {mx['h']:.3f} | {sat:.1%} |")
+    return '\n'.join(lines)
