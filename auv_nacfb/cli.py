@@ -1,0 +1,103 @@
+"""The ``auv-nacfb`` command: simulate, and (later) inspect, plot and compare bags."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from auv_nacfb import __version__
+from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.core.scenario import CONTROLLER_TYPES
+
+EXIT_OK = 0
+EXIT_USAGE = 2        # argparse's own code for bad arguments
+EXIT_RUN_STOPPED = 3  # the simulation stopped early (e.g. pitch singularity guard)
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--controller', choices=CONTROLLER_TYPES,
+                   help='controller to run (default: controller.type of the config)')
+    p.add_argument('--config', action='append', default=[], metavar='FILE',
+                   help='ROS 2 parameter file applied over the defaults (repeatable, in order)')
+    p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                   help="override one parameter, e.g. --set controller.nacfb.sigma='[0.3, 0.2,"
+                        " 0.2]' (repeatable, applied last)")
+    p.add_argument('--seed', type=int, help='disturbance seed (sim.seed)')
+    p.add_argument('--duration', type=float, help='simulated time in s (sim.duration)')
+    p.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
+    p.add_argument('--overwrite', action='store_true',
+                   help='replace a run already in --out (its bag, metrics, figures, config)')
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='auv-nacfb', description='3D path following of an underactuated AUV with '
+        'neuro-adaptive command filtered backstepping (NACFB).')
+    parser.add_argument('--version', action='version', version=f'auv_nacfb {__version__}')
+    sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
+    sim = sub.add_parser('sim', help='run the closed loop in-process into a run directory')
+    _add_run_options(sim)
+    sim.add_argument('--out', required=True, type=Path, help='run directory to write')
+    demo = sub.add_parser('demo', help="the paper's spiral scenario into runs/demo")
+    _add_run_options(demo)
+    demo.add_argument('--out', type=Path, default=Path('runs/demo'), help='run directory')
+    return parser
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    extra = list(args.set)
+    if args.controller:
+        extra.append(f'controller.type={args.controller}')
+    if args.seed is not None:
+        extra.append(f'sim.seed={args.seed}')
+    if args.duration is not None:
+        extra.append(f'sim.duration={args.duration!r}')
+    return extra
+
+
+def _print_summary(summary) -> None:
+    from auv_nacfb.core.metrics import format_kpi_table
+    kpi = summary.metrics['kpi']
+    print(format_kpi_table([(str(summary.metrics['controller']), kpi)]))
+    print(f"wall time (s): {summary.metrics['wall_time_s']}")
+    print(f'run directory: {summary.out}')
+    print(f"  bag:      {summary.out / 'bag'}")
+    print(f"  metrics:  {summary.out / 'metrics.json'}")
+    if summary.figures:
+        print(f"  figures:  {summary.out / 'figures'} ({len(summary.figures)} PNG)")
+    if summary.status != 'ok':
+        print(f'run stopped early: {summary.status}', file=sys.stderr)
+
+
+def _run(args: argparse.Namespace, overwrite: bool) -> int:
+    from auv_nacfb.core.scenario import Scenario
+    from auv_nacfb.experiment import resolve_config, simulate_to_directory
+    config = resolve_config(args.config, _overrides(args))
+    scenario = Scenario.from_config(config)  # every value validated before --out is touched
+    summary = simulate_to_directory(scenario, args.out, overwrite=overwrite,
+                                    figures=not args.no_figures)
+    _print_summary(summary)
+    return EXIT_OK if summary.status == 'ok' else EXIT_RUN_STOPPED
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``auv-nacfb``; returns the process exit code."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == 'sim':
+            return _run(args, args.overwrite)
+        if args.command == 'demo':
+            return _run(args, overwrite=True)
+    except ConfigError as exc:
+        print(f'auv-nacfb: configuration error: {exc}', file=sys.stderr)
+        return EXIT_USAGE
+    except (FileExistsError, FileNotFoundError) as exc:
+        print(f'auv-nacfb: {exc}', file=sys.stderr)
+        return EXIT_USAGE
+    return EXIT_USAGE
+
+
+if __name__ == '__main__':
+    sys.exit(main())

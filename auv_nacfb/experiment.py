@@ -1,0 +1,176 @@
+"""Runs as files: configuration in, a run directory out (bag, metrics.json, figures).
+
+This module knows files and the bag format; the mathematics stays in ``core``. The CLI
+(``auv-nacfb sim``/``demo``) and, later, sweeps call :func:`simulate_to_directory`.
+
+A run directory holds::
+
+    DIR/bag/            rosbag2 directory (metadata.yaml + .mcap): every contract topic
+    DIR/config.yaml     the fully resolved configuration (a ROS 2 parameter file)
+    DIR/metrics.json    KPIs computed from the bag
+    DIR/figures/*.png   the paper's figures 6-13 drawn from the bag
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from auv_nacfb import __version__
+from auv_nacfb.config import apply_overrides, config_sha256, find_share_file, load_parameter_files
+from auv_nacfb.core import validate as cv
+from auv_nacfb.core.closed_loop import initial_path_parameter, run
+from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.core.metrics import KpiSettings, compute_kpis
+from auv_nacfb.core.scenario import Scenario
+
+#: The configuration every run starts from; user files and overrides go on top.
+DEFAULT_CONFIG_FILES = ('config/vehicle.yaml', 'config/controllers.yaml',
+                        'config/paper_spiral.yaml')
+#: Artefacts of a run directory (what --overwrite replaces, nothing else).
+RUN_ARTEFACTS = ('bag', 'config.yaml', 'metrics.json', 'figures')
+#: Points of the desired path written to the bag and drawn in the figures.
+DESIRED_PATH_POINTS = 2000
+
+
+def default_config_files() -> list[Path]:
+    """Locate the package's default parameter files (source tree or installed share/)."""
+    return [find_share_file(name) for name in DEFAULT_CONFIG_FILES]
+
+
+def resolve_config(config_files: Sequence[str | Path] = (), overrides: Sequence[str] = (),
+                   use_defaults: bool = True) -> dict:
+    """Merge the default files, ``config_files`` (in order) and ``key=value`` overrides."""
+    files = (default_config_files() if use_defaults else []) + [Path(f) for f in config_files]
+    return apply_overrides(load_parameter_files(files), list(overrides))
+
+
+def kpi_settings(config: Mapping) -> KpiSettings:
+    """Validate the ``metrics`` section (convergence radius, steady window)."""
+    sec = config.get('metrics', {})
+    if not isinstance(sec, Mapping):
+        raise ConfigError('metrics', sec, 'must be a mapping of parameters')
+    settings = KpiSettings()
+    radius = (cv.number(sec, 'convergence_radius', 'metrics', low=0.0, low_open=True)
+              if 'convergence_radius' in sec else settings.convergence_radius)
+    window = (cv.vector(sec, 'steady_window', 'metrics', 2, low=0.0)
+              if 'steady_window' in sec else settings.steady_window)
+    if window[1] <= window[0]:
+        raise ConfigError('metrics.steady_window', list(window), 'must be [t0, t1] with t0 < t1')
+    return KpiSettings(radius, tuple(window))
+
+
+def git_revision() -> str:
+    """Return the source tree's git commit (with '-dirty' if modified), or 'unknown'."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        rev = subprocess.run(['git', '-C', str(root), 'rev-parse', 'HEAD'], check=True,
+                             capture_output=True, text=True, timeout=5).stdout.strip()
+        dirty = subprocess.run(['git', '-C', str(root), 'status', '--porcelain',
+                                '--untracked-files=no'], check=True, capture_output=True,
+                               text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return 'unknown'
+    return rev + ('-dirty' if dirty else '')
+
+
+def desired_path_points(scenario: Scenario) -> np.ndarray:
+    """Points of the path over the part P travels in the run (plus a margin), (M, 3)."""
+    path = scenario.path
+    start = initial_path_parameter(scenario)
+    # P moves at u_r: sample the arc it covers, measured in path parameter units
+    speed = math.sqrt(sum(c * c for c in path.derivatives(start)[1])) or 1.0
+    span = 1.1 * scenario.guidance.reference_speed * scenario.sim.duration / speed
+    stop = min(start + span, path.s_max)
+    return path.sample(np.linspace(start, stop, DESIRED_PATH_POINTS))
+
+
+def run_metadata(scenario: Scenario, controller: str, status: str) -> dict:
+    """Describe a run for its bag (STYLE.md: seed, config and version in every bag)."""
+    return {'package': 'auv_nacfb', 'package_version': __version__,
+            'git_revision': git_revision(), 'controller': controller,
+            'seed': scenario.sim.seed, 'dt_s': scenario.sim.dt,
+            'duration_s': scenario.sim.duration, 'status': status,
+            'config_sha256': config_sha256(scenario.config), 'config': scenario.config,
+            'source': 'auv-nacfb sim (in-process)'}
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What a finished run directory holds."""
+
+    out: Path
+    metrics: dict
+    figures: list[Path]
+    status: str
+
+
+def prepare_out_dir(out: Path, overwrite: bool) -> None:
+    """Refuse to mix runs: an existing run directory is replaced only with ``overwrite``."""
+    present = [name for name in RUN_ARTEFACTS if (out / name).exists()]
+    if present and not overwrite:
+        raise FileExistsError(f'{out} already holds a run ({", ".join(present)}); '
+                              'choose another --out or pass --overwrite')
+    for name in present:
+        target = out / name
+        shutil.rmtree(target) if target.is_dir() else target.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def simulate_to_directory(scenario: Scenario, out: str | Path, controller: str | None = None,
+                          overwrite: bool = False, figures: bool = True) -> RunSummary:
+    """Run in-process, write the bag, then compute KPIs and figures from the bag."""
+    from auv_nacfb.bag.reader import read_run_bag
+    from auv_nacfb.bag.writer import write_run_bag
+
+    controller = controller or scenario.controller_type
+    settings = kpi_settings(scenario.config)
+    out = Path(out)
+    prepare_out_dir(out, overwrite)
+    wall = {}
+    t0 = time.perf_counter()
+    result = run(scenario, controller)
+    wall['simulate'] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    metadata = run_metadata(scenario, controller, result.status)
+    write_run_bag(out / 'bag', result.log, desired_path_points(scenario), metadata)
+    (out / 'config.yaml').write_text(
+        '# Resolved configuration of this run (ROS 2 parameter file).\n'
+        + yaml.safe_dump({'/**': {'ros__parameters': scenario.config}}, sort_keys=True))
+    wall['write_bag'] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    bag = read_run_bag(out / 'bag')
+    metrics = metrics_document(bag.log, bag.metadata, scenario.vehicle.tau_max, settings)
+    wall['read_bag_and_kpis'] = time.perf_counter() - t0
+    paths: list[Path] = []
+    if figures:
+        from auv_nacfb.plots import make_figures
+        t0 = time.perf_counter()
+        paths = make_figures([(controller.upper(), bag.log)], bag.desired_path,
+                             out / 'figures', vehicle_limits=scenario.vehicle.tau_max)
+        wall['figures'] = time.perf_counter() - t0
+    metrics['wall_time_s'] = {k: round(v, 3) for k, v in wall.items()}
+    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2, sort_keys=False) + '\n')
+    return RunSummary(out, metrics, paths, result.status)
+
+
+def metrics_document(log, metadata: Mapping, tau_max: Sequence[float],
+                     settings: KpiSettings) -> dict:
+    """Build the metrics.json content of a run read from its bag."""
+    t = log.t
+    return {'controller': metadata.get('controller'), 'seed': metadata.get('seed'),
+            'duration_s': float(t[-1] - t[0]) if len(t) else 0.0,
+            'dt_s': metadata.get('dt_s'), 'config_sha256': metadata.get('config_sha256'),
+            'status': metadata.get('status'),
+            'package_version': metadata.get('package_version'),
+            'git_revision': metadata.get('git_revision'),
+            'kpi': compute_kpis(log, tuple(tau_max), settings)}
