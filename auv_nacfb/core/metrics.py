@@ -34,6 +34,21 @@ def convergence_time(t: np.ndarray, distance: np.ndarray, radius: float) -> floa
     return float(t[last + 1])
 
 
+def course_error(log: RunLog) -> np.ndarray:
+    """Horizontal course (direction of the NED velocity) minus psi_F, wrapped, rad.
+
+    Unlike psi_e (heading minus psi_F) it does not contain the crab angle the sway
+    velocity of an underactuated vehicle needs in a turn (docs/derivation.md section 5).
+    """
+    theta, psi = log.column('theta'), log.column('psi')
+    u, v, w = log.column('u'), log.column('v'), log.column('w')
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    x_dot = u * ct * cp - v * sp + w * st * cp
+    y_dot = u * ct * sp + v * cp + w * st * sp
+    diff = np.arctan2(y_dot, x_dot) - log.column('psi_f')
+    return (diff + math.pi) % (2.0 * math.pi) - math.pi
+
+
 def compute_kpis(log: RunLog, tau_max: tuple[float, float, float],
                  settings: KpiSettings = KpiSettings()) -> dict:
     """Compute the ``kpi`` object of metrics.json (see README / docs/results.md for definitions).
@@ -43,7 +58,8 @@ def compute_kpis(log: RunLog, tau_max: tuple[float, float, float],
     - control_energy: integral of tau_applied^2 dt over the whole run (N^2 s, (N m)^2 s);
     - saturated_fraction: fraction of steps at the actuator limit, whole run, and
       ``saturated_after_30s``: fraction after t = 30 s;
-    - iae: integral of |error| dt over the whole run.
+    - iae: integral of |error| dt over the whole run;
+    - course_error_rms_rad / _max_abs_rad: course minus psi_F over the steady window.
     """
     t = log.t
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
@@ -58,6 +74,7 @@ def compute_kpis(log: RunLog, tau_max: tuple[float, float, float],
     rms = {k: float(np.sqrt(np.mean(v[window] ** 2))) for k, v in err.items()}
     max_abs = {k: float(np.max(np.abs(v[window]))) for k, v in err.items()}
     iae = {k: float(np.sum(np.abs(v)) * dt) for k, v in err.items()}
+    course = course_error(log)[window]
     energy, saturated, saturated_late = {}, {}, {}
     late = t > 30.0
     for i, name in enumerate(TAU_LABELS):
@@ -73,6 +90,8 @@ def compute_kpis(log: RunLog, tau_max: tuple[float, float, float],
         'rms': rms,
         'max_abs': max_abs,
         'iae': iae,
+        'course_error_rms_rad': float(np.sqrt(np.mean(course ** 2))),
+        'course_error_max_abs_rad': float(np.max(np.abs(course))),
         'control_energy': energy,
         'saturated_fraction': saturated,
         'saturated_fraction_after_30s': saturated_late,
@@ -84,8 +103,9 @@ def compute_kpis(log: RunLog, tau_max: tuple[float, float, float],
 def format_kpi_table(rows: list[tuple[str, dict]]) -> str:
     """Format a Markdown table of the headline KPIs, one row per (label, kpi) pair."""
     head = ('| run | conv. time (s) | rms s (m) | rms e (m) | rms h (m) | rms theta_e (deg) '
-            '| rms psi_e (deg) | max |e| (m) | max |h| (m) | sat. after 30 s |')
-    lines = [head, '|' + '---|' * 10]
+            '| rms psi_e (deg) | rms course err. (deg) | max |e| (m) | max |h| (m) '
+            '| sat. after 30 s |')
+    lines = [head, '|' + '---|' * 11]
     for label, kpi in rows:
         conv = kpi['convergence_time_s']
         rms, mx = kpi['rms'], kpi['max_abs']
@@ -93,5 +113,7 @@ def format_kpi_table(rows: list[tuple[str, dict]]) -> str:
         lines.append(
             f"| {label} | {'never' if conv is None else f'{conv:.1f}'} | {rms['s']:.3f} | "
             f"{rms['e']:.3f} | {rms['h']:.3f} | {math.degrees(rms['theta_e']):.3f} | "
-            f"{math.degrees(rms['psi_e']):.3f} | {mx['e']:.3f} | {mx['h']:.3f} | {sat:.1%} |")
+            f"{math.degrees(rms['psi_e']):.3f} | "
+            f"{math.degrees(kpi['course_error_rms_rad']):.3f} | {mx['e']:.3f} | {mx['h']:.3f} | "
+            f'{sat:.1%} |')
     return '\n'.join(lines)

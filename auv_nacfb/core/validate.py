@@ -22,6 +22,12 @@ def section(config: Mapping, key: str, prefix: str = '') -> Mapping:
 
 
 def _range_text(low: float, high: float, low_open: bool, high_open: bool) -> str:
+    if math.isinf(high) and math.isinf(low):
+        return 'must be a finite number'
+    if math.isinf(high):
+        return f"must be {'>' if low_open else '>='} {low:g}"
+    if math.isinf(low):
+        return f"must be {'<' if high_open else '<='} {high:g}"
     lo = '(' if low_open else '['
     hi = ')' if high_open else ']'
     return f'must be in {lo}{low:g}, {high:g}{hi}'
