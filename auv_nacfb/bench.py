@@ -62,8 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             write_run_bag(Path(tmp) / f'bag{next(counter)}', result.log,
                           desired_path_points(scenario), {'bench': True})
         print(f'  bag write     {_time(write, args.repeat):6.3f} s for {result.log.n} rows')
-        print(f"  bag read      {_time(lambda: read_run_bag(Path(tmp) / 'bag0'), args.repeat):6.3f}"
-              ' s')
+        read = _time(lambda: read_run_bag(Path(tmp) / 'bag0'), args.repeat)
+        print(f'  bag read      {read:6.3f} s')
     return 0
 
 

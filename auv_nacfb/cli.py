@@ -43,6 +43,11 @@ def _parser() -> argparse.ArgumentParser:
     demo = sub.add_parser('demo', help="the paper's spiral scenario into runs/demo")
     _add_run_options(demo)
     demo.add_argument('--out', type=Path, default=Path('runs/demo'), help='run directory')
+    sweep = sub.add_parser('sweep', help='Monte Carlo / grid study in-process from a YAML file')
+    sweep.add_argument('file', type=Path,
+                       help='sweep file, e.g. config/sweeps/paper_comparison.yaml')
+    sweep.add_argument('--out', type=Path, help='output directory (default runs/sweeps/<name>)')
+    sweep.add_argument('--jobs', type=int, help='worker processes (default: every core)')
     return parser
 
 
@@ -90,6 +95,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args, args.overwrite)
         if args.command == 'demo':
             return _run(args, overwrite=True)
+        if args.command == 'sweep':
+            from auv_nacfb.sweep import run_sweep
+            _, rows, _ = run_sweep(args.file, args.out, args.jobs)
+            return EXIT_OK if all(r['status'] == 'ok' for r in rows) else EXIT_RUN_STOPPED
     except ConfigError as exc:
         print(f'auv-nacfb: configuration error: {exc}', file=sys.stderr)
         return EXIT_USAGE

@@ -37,7 +37,10 @@ def check_number(name: str, value: object, low: float = -math.inf, high: float =
                  low_open: bool = False, high_open: bool = False) -> float:
     """``value`` as a float if it is a finite number within the range, else ConfigError."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(name, value, 'must be a finite number')
+        bounds = _range_text(low, high, low_open, high_open).removeprefix('must be ')
+        valid = 'must be a finite number' + ('' if bounds == 'a finite number' else
+                                             f' {bounds}')
+        raise ConfigError(name, value, valid)
     value = float(value)
     too_low = value <= low if low_open else value < low
     too_high = value >= high if high_open else value > high
