@@ -27,8 +27,8 @@
         eta0: [5.0, 2.0, 2.0]             # N, N m, N m (not given)
         mu: [0.5, 0.5, 0.5]               # tanh width (not given)
         anti_windup: true                 # conditional integration (not in the paper)
-        coupling_limit: 0.3               # rho: sigma_2,3 / (1 + sigma |s| / rho) (D4); .inf = paper
-        lyapunov_scale: 2.0               # m, Delta of the bounded V1 (D5); .inf = paper
+        coupling_limit: 0.3               # rho of sigma_k / (1 + sigma_k |s| / rho), D4; .inf = paper
+        lyapunov_scale: 2.0               # m, Delta of the bounded V1, D8; .inf = paper
         filter:
           omega_n: 20.0                   # rad/s (paper)
           zeta: 0.95                      # paper
@@ -38,7 +38,7 @@
       smc:
         # Sliding mode control, in the spirit of ref [39] (Jia et al. 2012); equations and
         # tuning in docs/comparison_controllers.md. Not given in the paper: project choices.
-        sigma: [0.3, 0.25, 0.25]          # eq (14): sigma_1 (1/s), sigma_2, sigma_3 (1/m), as NACFB
+        sigma: [0.3, 0.25, 0.25]          # eq (14): sigma_1 (1/s), sigma_2,3 (1/m), as NACFB
         lambda_u: 0.5                     # 1/s, S_u = u~ + lambda_u int u~ (integral sliding)
         c_theta: 2.0                      # 1/s, S_theta = q~ + c_theta (theta - theta_d)
         c_psi: 2.0                        # 1/s, S_psi = (r/cos(theta) - psi_d_dot) + c_psi psi~
@@ -47,7 +47,7 @@
         switching_margin: [10.0, 5.0, 5.0]  # eta: N, N m, N m above the model-error bound
         disturbance_bound: [10.0, 10.0, 10.0]  # d_max: N, N m, N m (eq 47 std 1.6, 6 sigma)
         rho_damping: 1.0                  # assumed |f_k - f_k^| <= 1.0 |f_k^| (factor 2)
-        rho_inertia: 0.3                  # assumed |m_ii - m_ii^| <= 0.3 m_ii^ (added mass)
+        rho_inertia: 0.43                 # |m_ii - m_ii^| <= 0.43 m_ii^: +-30 % of truth (0.3/0.7)
         rho_restoring: 0.5                # assumed |rgGM - rgGM^| <= 0.5 rgGM^ (GM_L)
         anti_windup: true                 # conditional integration of int u~
         filter:                           # the stage-1 command filter, as NACFB
@@ -57,4 +57,16 @@
           theta_limit: 0.5236             # rad (30 deg) on theta_c, as NACFB
           qr_limits: [0.5, 0.5]           # rad/s: caps c_theta theta~, c_psi psi~ on the surfaces
       backstepping:
-        sigma: [0.3, 0.25, 0.25]
+        # Traditional backstepping with analytic derivatives (no filters, no NN, nominal
+        # model); the same Lyapunov steps and gains as NACFB where they exist.
+        # Equations in docs/comparison_controllers.md.
+        sigma: [0.3, 0.25, 0.25]          # eq (14): sigma_1 (1/s), sigma_2,3 (1/m), as NACFB
+        chi_theta: 6.0                    # 1/s, eq (22) (paper, as NACFB)
+        chi_psi: 6.0                      # 1/s, eq (22) (paper, as NACFB)
+        chi_vel: [16.0, 8.0, 8.0]         # 1/s: chi_u, chi_q, chi_r (paper, as NACFB)
+        p2: [12.0, 6.0, 6.0]              # p21, p22, p23: Lyapunov weights, eqs (38), (41) (paper)
+        min_loop_factor: 0.2              # lower bound on 1 - K_qq, 1 - K_rr (singular guard)
+        limits:                           # magnitude limits, as NACFB's command filters
+          u_limits: [0.0, 2.0]            # m/s on u_c
+          theta_limit: 0.5236             # rad (30 deg) on theta_c
+          qr_limits: [0.5, 0.5]           # rad/s on q_c, r_c

@@ -83,7 +83,7 @@ def lyapunov_weight(v_s: float, v_e: float, v_h: float, scale: float) -> float:
     Near the path V1 ~ |vartheta|^2 / 2, the paper's eq (32); far from it the cross terms of
     eq (40) (theta_bs, psi_bs, u_bs are g times the paper's) stay bounded by u_r Delta
     instead of growing with the distance to P. ``scale = inf`` gives g = 1: the paper.
-    See docs/derivation.md, "Deviation D5".
+    See docs/derivation.md, "Deviation D8".
     """
     if math.isinf(scale):
         return 1.0

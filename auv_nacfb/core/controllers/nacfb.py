@@ -108,7 +108,7 @@ class NacfbParams:
     mu: tuple[float, float, float]
     anti_windup: bool
     coupling_limit: float                      # rho of deviation D4 (inf = paper)
-    lyapunov_scale: float                      # Delta of deviation D5, m (inf = paper)
+    lyapunov_scale: float                      # Delta of deviation D8, m (inf = paper)
     filter: FilterConfig
 
     @classmethod

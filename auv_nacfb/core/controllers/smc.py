@@ -1,0 +1,251 @@
+"""Sliding mode control (SMC) with a nominal model, the paper's first comparison controller.
+
+In the spirit of the paper's ref [39] (Jia et al. 2012, sliding mode 3D path following of an
+underactuated UUV); the equations are derived here, see docs/comparison_controllers.md.
+
+1. Guidance (the same as NACFB): eq (14) gives (u_c, theta_c, psi_c); the same stage-1
+   second-order command filter (16) with the same magnitude limits gives the desired values
+   and their derivatives: u_d = u_cf, theta_d = theta_F + theta_cf, psi_d = psi_F + psi_cf.
+   theta_F_dot, psi_F_dot come from the guidance; theta_F_ddot = psi_F_ddot = 0 (exact for the
+   paper's spiral, a helix and a line, whose course rates are constant at constant speed).
+2. Sliding surfaces, one per actuated channel::
+
+       S_u     = u~ + lambda_u eps_u,  u~ = u - u_d,  eps_u = int u~ dt
+       S_theta = (q - theta_d_dot) + c_theta sat_q(theta - theta_d)
+       S_psi   = (r / cos(theta) - psi_d_dot) + c_psi sat_r(wrap(psi - psi_d))
+
+   sat_q clips c_theta (theta - theta_d) to the filter's rate limit q_max (and sat_r likewise
+   with r_max), so on the surface the vehicle never turns faster than NACFB's q_c, r_c limits.
+3. Equivalent control from eq (4) with the NOMINAL model (hats), setting S_dot = 0::
+
+       u_dot_eq = u_d_dot - lambda_u u~
+       q_dot_eq = theta_d_ddot - c_theta sat_q'(.) (q - theta_d_dot)
+       r_dot_eq = cos(theta) [psi_d_ddot - c_psi sat_r'(.) (r / cos(theta) - psi_d_dot)]
+                  - r q tan(theta)
+       tau_u,eq = m11^ (u_dot_eq + f_u^(u)) - m22^ v r + m33^ w q
+       tau_q,eq = m55^ (q_dot_eq + f_q^(q)) - (m33^ - m11^) u w + rgGM^ sin(theta)
+       tau_r,eq = m66^ (r_dot_eq + f_r^(r)) - (m11^ - m22^) u v
+
+4. Exponential reaching law with a boundary layer::
+
+       tau_k = tau_k,eq - m_kk^ k_k S_k - K_k(x) tanh(S_k / phi_k)
+
+   K_k(x) is a state-dependent bound of the model error |tau_k,eq - tau_k,true| plus a margin:
+   relative bounds rho_damping on |f_k - f_k^|/|f_k^|, rho_inertia on each inertia,
+   rho_restoring on the restoring moment, and an absolute disturbance bound d_max (see
+   :func:`model_error_bound`). The controller never sees the true f_k or d.
+
+The controller knows the nominal model of :func:`auv_nacfb.core.controllers.nominal_model`
+(inertias, damping coefficients, restoring moment) and the actuator limits.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_nacfb.core import validate as cv
+from auv_nacfb.core.controllers.base import (
+    COMMON_TELEMETRY,
+    Controller,
+    position_virtual_controls,
+)
+from auv_nacfb.core.controllers.nacfb import FilterConfig
+from auv_nacfb.core.guidance import wrap_angle
+from auv_nacfb.core.vehicle import VehicleParams, unknown_dynamics
+
+
+@dataclass(frozen=True)
+class SmcParams:
+    """Gains of the sliding mode controller (units in config/controllers.yaml)."""
+
+    sigma: tuple[float, float, float]        # eq (14): sigma_1 (1/s), sigma_2, sigma_3 (1/m)
+    lambda_u: float                          # 1/s, integral weight of S_u
+    c_theta: float                           # 1/s, slope of S_theta
+    c_psi: float                             # 1/s, slope of S_psi
+    reaching_gain: tuple[float, float, float]   # 1/s, k_u, k_theta, k_psi
+    boundary_layer: tuple[float, float, float]  # phi_u (m/s), phi_theta, phi_psi (rad/s)
+    switching_margin: tuple[float, float, float]  # eta (N, N m, N m): reaching margin
+    disturbance_bound: tuple[float, float, float]  # d_max (N, N m, N m)
+    rho_damping: float                       # |f - f^| <= rho_damping |f^|
+    rho_inertia: float                       # |m - m^| <= rho_inertia m^
+    rho_restoring: float                     # |rgGM - rgGM^| <= rho_restoring rgGM^
+    anti_windup: bool
+    filter: FilterConfig
+
+    @classmethod
+    def from_config(cls, sec: Mapping, prefix: str = 'controller.smc') -> SmcParams:
+        """Validate the ``controller.smc`` section."""
+        pos = dict(low=0.0, low_open=True)
+        return cls(
+            sigma=cv.vector(sec, 'sigma', prefix, 3, **pos),
+            lambda_u=cv.number(sec, 'lambda_u', prefix, low=0.0),
+            c_theta=cv.number(sec, 'c_theta', prefix, **pos),
+            c_psi=cv.number(sec, 'c_psi', prefix, **pos),
+            reaching_gain=cv.vector(sec, 'reaching_gain', prefix, 3, low=0.0),
+            boundary_layer=cv.vector(sec, 'boundary_layer', prefix, 3, **pos),
+            switching_margin=cv.vector(sec, 'switching_margin', prefix, 3, low=0.0),
+            disturbance_bound=cv.vector(sec, 'disturbance_bound', prefix, 3, low=0.0),
+            rho_damping=cv.number(sec, 'rho_damping', prefix, low=0.0, high=10.0),
+            rho_inertia=cv.number(sec, 'rho_inertia', prefix, low=0.0, high=1.0,
+                                  high_open=True),
+            rho_restoring=cv.number(sec, 'rho_restoring', prefix, low=0.0, high=10.0),
+            anti_windup=cv.boolean(sec, 'anti_windup', prefix),
+            filter=FilterConfig.from_config(cv.section(sec, 'filter', prefix),
+                                            f'{prefix}.filter'))
+
+
+@dataclass(frozen=True)
+class SmcState:
+    """Dynamic state of the SMC (replaced, never mutated)."""
+
+    filter1: list        # [[value, rate]] x 3: u, theta, psi channels of the command filter
+    integral_u: float    # eps_u = int u~ dt, m
+
+
+def _clip_slope(x: float, gain: float, limit: float) -> tuple[float, float]:
+    """(gain x clipped to +-limit, its derivative factor d/dx: gain inside, 0 when clipped)."""
+    y = gain * x
+    if y > limit:
+        return limit, 0.0
+    if y < -limit:
+        return -limit, 0.0
+    return y, gain
+
+
+def model_error_bound(params: SmcParams, nominal_terms: tuple[float, float, float],
+                      inertia_terms: tuple[float, float, float],
+                      restoring: float) -> tuple[float, float, float]:
+    """Bound on |tau_k,eq(nominal) - tau_k,eq(true)| per channel (N, N m, N m).
+
+    Parameters
+    ----------
+    params : SmcParams
+    nominal_terms : (3,) m_kk^ |f_k^(k)| for k = u, q, r (N, N m, N m)
+    inertia_terms : (3,) sum over the inertia-proportional terms of tau_eq of their magnitude
+        with nominal inertias (e.g. m11^ |u_dot_eq| + m22^ |v r| + m33^ |w q|)
+    restoring : rgGM^ |sin(theta)| (N m)
+
+    Returns
+    -------
+    tuple of 3 floats
+        With m = m^ (1 + delta), f = f^ (1 + gamma), |delta| <= rho_inertia,
+        |gamma| <= rho_damping: |m^ f^ - m f| <= (rho_i + rho_d + rho_i rho_d) m^ |f^|,
+        each inertia term contributes rho_i times its magnitude, the restoring moment
+        rho_restoring rgGM^ |sin(theta)|, the disturbance d_max.
+    """
+    ri, rd = params.rho_inertia, params.rho_damping
+    rho_f = ri + rd + ri * rd
+    d = params.disturbance_bound
+    return (rho_f * nominal_terms[0] + ri * inertia_terms[0] + d[0],
+            rho_f * nominal_terms[1] + ri * inertia_terms[1]
+            + params.rho_restoring * restoring + d[1],
+            rho_f * nominal_terms[2] + ri * inertia_terms[2] + d[2])
+
+
+class SmcController(Controller):
+    """Sliding mode path-following controller; ``dt`` is the control period (s)."""
+
+    name = 'smc'
+    telemetry_labels = COMMON_TELEMETRY + (
+        'S_u', 'S_theta', 'S_psi', 'K_u', 'K_q', 'K_r', 'sw_u', 'sw_q', 'sw_r', 'int_u',
+        'theta_d', 'psi_d')
+
+    def __init__(self, params: SmcParams, nominal: VehicleParams, dt: float) -> None:
+        self.params = params
+        self.nominal = nominal
+        self.dt = dt
+        self.filter1 = params.filter.stage1(dt)
+        self._tau_max = tuple(nominal.tau_max)
+        self._q_max, self._r_max = params.filter.rate_limits
+
+    def initial_state(self, state: Sequence[float], err: Sequence[float]) -> SmcState:
+        """Command filter at rest on the first commands; integral zero."""
+        s, e, h, u_r = err[0], err[1], err[2], err[9]
+        cmd = position_virtual_controls(s, e, h, u_r, *self.params.sigma)
+        return SmcState(filter1=self.filter1.initial_state(np.array(cmd)).tolist(),
+                        integral_u=0.0)
+
+    def step(self, z: SmcState, state: Sequence[float], err: Sequence[float]
+             ) -> tuple[SmcState, np.ndarray, np.ndarray]:
+        """One control period: eq (14), the command filter (16), surfaces, eq (4) nominal."""
+        p = self.params
+        n = self.nominal
+        theta, u, v, w, q, r = state[3], state[5], state[6], state[7], state[8], state[9]
+        s, e, h, theta_e, psi_e = err[0], err[1], err[2], err[3], err[4]
+        theta_f, psi_f, theta_f_dot, psi_f_dot, u_r = err[5], err[6], err[7], err[8], err[9]
+        cos_theta = math.cos(theta)
+        sin_theta = math.sin(theta)
+        tan_theta = sin_theta / cos_theta
+
+        # --- guidance: eq (14) and the stage-1 command filter (16)
+        u_c, theta_c, psi_c = position_virtual_controls(s, e, h, u_r, *p.sigma)
+        cmd1 = [u_c, theta_c, psi_c]
+        (u_d, theta_cf, psi_cf), (u_d_dot, theta_cf_dot, psi_cf_dot), (
+            _, theta_cf_ddot, psi_cf_ddot) = self.filter1.outputs_list(z.filter1, cmd1)
+        theta_d_dot = theta_f_dot + theta_cf_dot        # theta_F_ddot = 0 (see module doc)
+        psi_d_dot = psi_f_dot + psi_cf_dot
+        theta_err = theta_e - theta_cf                    # theta - theta_d
+        psi_err = wrap_angle(psi_e - psi_cf)              # wrap(psi - psi_d)
+
+        # --- sliding surfaces and the rates they ask for
+        u_t = u - u_d
+        s_u = u_t + p.lambda_u * z.integral_u
+        slope_q, dslope_q = _clip_slope(theta_err, p.c_theta, self._q_max)
+        slope_r, dslope_r = _clip_slope(psi_err, p.c_psi, self._r_max)
+        q_c = theta_d_dot - slope_q                       # S_theta = q - q_c
+        psi_rate = r / cos_theta
+        s_theta = q - q_c
+        s_psi = psi_rate - psi_d_dot + slope_r
+        r_c = (psi_d_dot - slope_r) * cos_theta           # S_psi = (r - r_c) / cos(theta)
+
+        # --- equivalent control, eq (4) with the nominal model (S_dot = 0)
+        u_dot_eq = u_d_dot - p.lambda_u * u_t
+        q_dot_eq = theta_cf_ddot - dslope_q * (q - theta_d_dot)
+        r_dot_eq = (cos_theta * (psi_cf_ddot - dslope_r * (psi_rate - psi_d_dot))
+                    - r * q * tan_theta)
+        f_u = unknown_dynamics(u, 0, n)
+        f_q = unknown_dynamics(q, 3, n)
+        f_r = unknown_dynamics(r, 4, n)
+        coupling_u = n.m22 * v * r - n.m33 * w * q
+        coupling_q = (n.m33 - n.m11) * u * w - n.restoring_moment * sin_theta
+        coupling_r = (n.m11 - n.m22) * u * v
+        est = (n.m11 * (f_u + u_d_dot) - coupling_u,      # counterpart of NACFB's zeta_k, eq 29
+               n.m55 * (f_q + q_dot_eq) - coupling_q,
+               n.m66 * (f_r + r_dot_eq) - coupling_r)
+        tau_eq = (est[0] - n.m11 * p.lambda_u * u_t, est[1], est[2])
+
+        # --- switching gains from the model-error bound, reaching law, boundary layer
+        bound = model_error_bound(
+            p, (n.m11 * abs(f_u), n.m55 * abs(f_q), n.m66 * abs(f_r)),
+            (n.m11 * abs(u_dot_eq) + n.m22 * abs(v * r) + n.m33 * abs(w * q),
+             n.m55 * abs(q_dot_eq) + (n.m33 + n.m11) * abs(u * w),
+             n.m66 * abs(r_dot_eq) + (n.m11 + n.m22) * abs(u * v)),
+            n.restoring_moment * abs(sin_theta))
+        surfaces = (s_u, s_theta, s_psi)
+        mass = (n.m11, n.m55, n.m66)
+        tau = [0.0, 0.0, 0.0]
+        gains = [0.0, 0.0, 0.0]
+        switching = [0.0, 0.0, 0.0]
+        for k in range(3):
+            gains[k] = bound[k] + p.switching_margin[k]
+            switching[k] = -gains[k] * math.tanh(surfaces[k] / p.boundary_layer[k])
+            tau[k] = tau_eq[k] - mass[k] * p.reaching_gain[k] * surfaces[k] + switching[k]
+
+        d_integral = u_t
+        # conditional integration: no winding up while tau_u saturates in the same direction
+        # (d tau_u / d eps_u < 0, so integrating grows |tau_u| when tau_u and u~ differ in sign)
+        if p.anti_windup and abs(tau[0]) > self._tau_max[0] and tau[0] * u_t < 0.0:
+            d_integral = 0.0
+        z_next = SmcState(filter1=self.filter1.step_list(z.filter1, cmd1),
+                          integral_u=z.integral_u + self.dt * d_integral)
+        telemetry = np.array((
+            u_c, theta_c, psi_c, q_c, r_c, u_d, theta_cf, psi_cf, q_c, r_c,
+            u_d_dot, q_dot_eq, r_dot_eq, est[0], est[1], est[2],
+            s_u, s_theta, s_psi, gains[0], gains[1], gains[2],
+            switching[0], switching[1], switching[2], z.integral_u,
+            theta_f + theta_cf, psi_f + psi_cf))
+        return z_next, np.array(tau), telemetry
