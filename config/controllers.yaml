@@ -27,7 +27,7 @@
         eta0: [5.0, 2.0, 2.0]             # N, N m, N m (not given)
         mu: [0.5, 0.5, 0.5]               # tanh width (not given)
         anti_windup: true                 # conditional integration (not in the paper)
-        coupling_limit: 0.3               # rho in sigma_k / (1 + sigma_k |s| / rho), D4; .inf: paper
+        coupling_limit: 0.3               # rho of D4: sigma_k / (1 + sigma_k |s| / rho); .inf: paper
         lyapunov_scale: 2.0               # m, Delta of the bounded V1, D8; .inf = paper
         filter:
           omega_n: 20.0                   # rad/s (paper)
