@@ -27,10 +27,8 @@ import yaml
 
 from auv_nacfb import __version__
 from auv_nacfb.config import apply_overrides, config_sha256, find_share_file, load_parameter_files
-from auv_nacfb.core import validate as cv
 from auv_nacfb.core.closed_loop import initial_path_parameter, run
-from auv_nacfb.core.errors import ConfigError
-from auv_nacfb.core.metrics import KpiSettings, compute_kpis
+from auv_nacfb.core.metrics import KpiSettings, compute_kpis, kpi_settings_from_config
 from auv_nacfb.core.scenario import Scenario
 
 #: The configuration every run starts from; user files and overrides go on top.
@@ -55,18 +53,8 @@ def resolve_config(config_files: Sequence[str | Path] = (), overrides: Sequence[
 
 
 def kpi_settings(config: Mapping) -> KpiSettings:
-    """Validate the ``metrics`` section (convergence radius, steady window)."""
-    sec = config.get('metrics', {})
-    if not isinstance(sec, Mapping):
-        raise ConfigError('metrics', sec, 'must be a mapping of parameters')
-    settings = KpiSettings()
-    radius = (cv.number(sec, 'convergence_radius', 'metrics', low=0.0, low_open=True)
-              if 'convergence_radius' in sec else settings.convergence_radius)
-    window = (cv.vector(sec, 'steady_window', 'metrics', 2, low=0.0)
-              if 'steady_window' in sec else settings.steady_window)
-    if window[1] <= window[0]:
-        raise ConfigError('metrics.steady_window', list(window), 'must be [t0, t1] with t0 < t1')
-    return KpiSettings(radius, tuple(window))
+    """Validate the ``metrics`` section (see :func:`core.metrics.kpi_settings_from_config`)."""
+    return kpi_settings_from_config(config)
 
 
 def git_revision() -> str:
@@ -142,7 +130,8 @@ def simulate_to_directory(scenario: Scenario, out: str | Path, controller: str |
     wall['simulate'] = time.perf_counter() - t0
     t0 = time.perf_counter()
     metadata = run_metadata(scenario, controller, result.status)
-    write_run_bag(out / 'bag', result.log, desired_path_points(scenario), metadata)
+    write_run_bag(out / 'bag', result.log, desired_path_points(scenario), metadata,
+                  viewer=True)
     (out / 'config.yaml').write_text(
         '# Resolved configuration of this run (ROS 2 parameter file).\n'
         + yaml.safe_dump({'/**': {'ros__parameters': scenario.config}}, sort_keys=True))

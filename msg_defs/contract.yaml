@@ -14,6 +14,7 @@ qos_profiles:
   state:   {reliability: reliable, durability: volatile, history: keep_last, depth: 10}
   latched: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}
   clock:   {reliability: reliable, durability: volatile, history: keep_last, depth: 1}
+  tf:      {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
 topics:
   odom:
     name: /auv/odom
@@ -99,3 +100,36 @@ topics:
     qos: latched
     publisher: bag_recorder
     note: JSON with the run metadata (resolved config, seed, controller, version, git revision)
+  # Viewer topics (Foxglove, RViz): derived from the rows above when a bag is written with
+  # viewer=True (auv_nacfb/bag/writer.py); no node publishes them on the live graph, and
+  # the bag_recorder (their 'publisher' here) does not subscribe to them. See docs/bags.md.
+  tf:
+    name: /tf
+    type: tf2_msgs/msg/TFMessage
+    qos: tf
+    frame_id: world_ned
+    child_frame_id: base_link_frd
+    publisher: bag_recorder
+    note: one transform, the odom pose, at 50 Hz of sim time
+  tf_static:
+    name: /tf_static
+    type: tf2_msgs/msg/TFMessage
+    qos: latched
+    frame_id: world_enu
+    child_frame_id: world_ned
+    publisher: bag_recorder
+    note: 'world_enu <- world_ned: (x, y, z)_enu = (y, x, -z)_ned, for z-up viewers'
+  markers:
+    name: /auv/markers
+    type: visualization_msgs/msg/MarkerArray
+    qos: state
+    frame_id: world_ned
+    publisher: bag_recorder
+    note: 'ns vehicle: arrow at the odom pose; ns virtual_target: sphere at P; 10 Hz'
+  trail:
+    name: /auv/trail
+    type: nav_msgs/msg/Path
+    qos: state
+    frame_id: world_ned
+    publisher: bag_recorder
+    note: positions so far, one pose per 0.5 s, published every 1 s and at the last row

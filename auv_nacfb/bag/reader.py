@@ -7,7 +7,9 @@ from the float64 ``t`` entry of ``/auv/path_error`` (exact), else from the odom 
 theta and psi are decoded from the odom quaternion (psi unwrapped to be continuous).
 
 Messages whose bytes have the writer's fixed layout are decoded with numpy in one go; any
-other message falls back to rosbags' deserialiser.
+other message falls back to rosbags' deserialiser. Topics other than the run's (the viewer
+topics ``/tf``, ``/tf_static``, ``/auv/markers``, ``/auv/trail``, or anything else) are
+counted in :attr:`RunBag.topic_counts` but not read.
 """
 
 from __future__ import annotations
@@ -222,7 +224,11 @@ def read_run_bag(path: str | Path, contract: Contract | None = None) -> RunBag:
                 raise _bag_error(bag_path, f'no {odom} messages (topics: {sorted(counts)})')
             raws: dict[str, list[bytes]] = {topic: [] for topic in counts}
             times: dict[str, list[int]] = {topic: [] for topic in counts}
-            for connection, timestamp, raw in reader.messages():
+            # Only the run's topics are loaded: viewer topics (/tf, /auv/markers, ...) and
+            # anything else a bag may hold are counted, not read.
+            wanted = {s.name for s in spec.values()}
+            for connection, timestamp, raw in reader.messages(
+                    [c for c in reader.connections if c.topic in wanted]):
                 raws[connection.topic].append(raw)
                 times[connection.topic].append(timestamp)
             run = _rebuild(reader, spec, types, raws, times, bag_path)

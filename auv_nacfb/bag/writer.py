@@ -11,9 +11,29 @@ nanoseconds: ``/auv/odom``, ``/auv/wrench_cmd``, ``/auv/wrench_applied``,
 stamp: ``/auv/desired_path`` and ``/auv/run_info`` (the metadata as JSON, also stored in
 ``metadata.yaml`` custom_data under :data:`RUN_INFO_KEY`).
 
+With ``viewer=True`` the bag also holds topics for a viewer such as Foxglove (derived from
+the same rows, nothing new is computed but the virtual target's position, eq (6) solved
+for P):
+
+* ``/tf`` (tf2_msgs/TFMessage): world_ned -> base_link_frd at :data:`TF_PERIOD_NS` (50 Hz);
+* ``/tf_static``: world_enu -> world_ned, once (x and y swapped, z flipped), so that an
+  ENU, z-up tool shows depth downwards when its display frame is world_enu;
+* ``/auv/markers`` (visualization_msgs/MarkerArray) at :data:`MARKER_PERIOD_NS` (10 Hz):
+  an arrow at the vehicle pose (ns ``vehicle``) and a sphere at the virtual target P (ns
+  ``virtual_target``), both in world_ned;
+* ``/auv/trail`` (nav_msgs/Path): the positions recorded so far, one pose every
+  :data:`TRAIL_POINT_PERIOD_NS` (0.5 s), published every :data:`TRAIL_PERIOD_NS` (1 s)
+  and once more at the last row; a viewer showing the latest message draws the path
+  travelled up to the current time (about 3 MB for a 200 s run).
+
+A topic is decimated by stamp: a row is published when ``stamp // period`` differs from the
+previous row's, so the rates hold for any ``dt`` and across :meth:`RunBagWriter.write_rows`
+calls.
+
 The per-row messages have a fixed layout (constant frame ids and labels), so they are
 serialised here, a block of rows at a time with numpy, instead of message by message with
-``typestore.serialize_cdr``; ``test/test_bag.py`` checks the bytes are identical.
+``typestore.serialize_cdr``; ``test/test_bag.py`` (and ``test/test_bag_tools.py`` for the
+viewer topics) checks the bytes are identical.
 """
 
 from __future__ import annotations
@@ -21,6 +41,7 @@ from __future__ import annotations
 import json
 import struct
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +76,16 @@ ROWS_PER_BLOCK = 2048
 PER_ROW_TOPICS = ('odom', 'wrench_cmd', 'wrench_applied', 'disturbance', 'path_error',
                   'controller_state')
 ONCE_TOPICS = ('desired_path', 'run_info')
+#: Contract keys of the topics written with ``viewer=True`` (see the module docstring).
+VIEWER_TOPICS = ('tf_static', 'tf', 'markers', 'trail')
+TF_PERIOD_NS = 20_000_000
+MARKER_PERIOD_NS = 100_000_000
+TRAIL_POINT_PERIOD_NS = 500_000_000
+TRAIL_PERIOD_NS = 1_000_000_000
+#: world_enu <- world_ned: rotation by pi about (1, 1, 0)/sqrt(2), i.e. (x, y, z)_enu =
+#: (y, x, -z)_ned; quaternion (x, y, z, w).
+ENU_FROM_NED_QUATERNION = (0.7071067811865476, 0.7071067811865476, 0.0, 0.0)
+MARKER_ARROW, MARKER_SPHERE = 0, 2  # visualization_msgs/Marker types
 CDR_LE_HEADER = b'\x00\x01\x00\x00'
 _NS_PER_S = 1_000_000_000
 
@@ -122,12 +153,39 @@ class CdrLayout:
 
     def __init__(self) -> None:
         self._buffer = bytearray(CDR_LE_HEADER)
+        # CDR offset of buffer index i: i - origin (alignment is counted from the end of
+        # the encapsulation header; a fragment starts at a given offset instead)
+        self._origin = len(CDR_LE_HEADER)
         self._names: list[str] = []
         self._formats: list[Any] = []
         self._offsets: list[int] = []
 
+    @classmethod
+    def fragment(cls, offset: int) -> CdrLayout:
+        """Start a layout of bytes that sit at CDR ``offset`` inside a message.
+
+        No encapsulation header; alignment is counted as in the enclosing message. Used
+        for the elements of a sequence whose messages are assembled from pieces.
+        """
+        layout = cls()
+        layout._buffer = bytearray()
+        layout._origin = -offset
+        return layout
+
     def _align(self, size: int) -> None:
-        self._buffer.extend(b'\x00' * (-(len(self._buffer) - 4) % size))
+        self._buffer.extend(b'\x00' * (-(len(self._buffer) - self._origin) % size))
+
+    @property
+    def end_offset(self) -> int:
+        """CDR offset just past the last byte of this layout."""
+        return len(self._buffer) - self._origin
+
+    def constant(self, dtype: str, values: Any) -> CdrLayout:
+        """Append constant values of numpy ``dtype`` ('<i4', '<f4', '<f8', 'u1'), aligned."""
+        data = np.asarray(values, dtype=dtype)
+        self._align(data.dtype.itemsize)
+        self._buffer.extend(data.tobytes())
+        return self
 
     def uint32(self, value: int) -> CdrLayout:
         """Append a constant uint32 (a string length, a sequence count, a size)."""
@@ -158,9 +216,10 @@ class CdrLayout:
         self._buffer.extend(b'\x00' * (size * count))
         return self
 
-    def stamp(self, frame_id: str) -> CdrLayout:
-        """Append a std_msgs/Header with variable stamp slots and a constant frame_id."""
-        return self.slot('sec', '<i4').slot('nanosec', '<u4').string(frame_id)
+    def stamp(self, frame_id: str, prefix: str = '') -> CdrLayout:
+        """Append a std_msgs/Header: stamp slots ``{prefix}sec``, ``{prefix}nanosec``, frame_id."""
+        return (self.slot(f'{prefix}sec', '<i4').slot(f'{prefix}nanosec', '<u4')
+                .string(frame_id))
 
     @property
     def size(self) -> int:
@@ -217,6 +276,135 @@ class CdrLayout:
         for name, values in columns.items():
             records[name] = values
         return out
+
+
+@dataclass(frozen=True)
+class MarkerStyle:
+    """The constant part of a marker of ``/auv/markers``.
+
+    Attributes
+    ----------
+    ns : str
+        Marker namespace (the viewer lists markers by it).
+    marker_id : int
+        Id within the namespace; a new message with the same (ns, id) replaces the marker.
+    marker_type : int
+        visualization_msgs/Marker type: :data:`MARKER_ARROW` or :data:`MARKER_SPHERE`.
+    scale : (float, float, float)
+        Arrow: length, shaft and head diameter, m; sphere: diameters, m.
+    color : (float, float, float, float)
+        RGBA in [0, 1].
+    """
+
+    ns: str
+    marker_id: int
+    marker_type: int
+    scale: tuple[float, float, float]
+    color: tuple[float, float, float, float]
+
+
+#: The arrow points along body x (forward); the vehicle of the paper is about 3 m long.
+VEHICLE_MARKER = MarkerStyle('vehicle', 0, MARKER_ARROW, (3.0, 0.4, 0.6), (1.0, 0.55, 0.0, 1.0))
+TARGET_MARKER = MarkerStyle('virtual_target', 0, MARKER_SPHERE, (0.8, 0.8, 0.8),
+                            (0.9, 0.1, 0.1, 1.0))
+
+
+def tf_message_layout(frame_id: str, child_frame_id: str) -> CdrLayout:
+    """Build a one-transform TFMessage layout; slots translation (3), rotation (4: x y z w)."""
+    return (CdrLayout().uint32(1).stamp(frame_id).string(child_frame_id)
+            .slot('translation', '<f8', 3).slot('rotation', '<f8', 4))
+
+
+def _marker(layout: CdrLayout, frame_id: str, style: MarkerStyle) -> CdrLayout:
+    """Append one Marker (action ADD, lifetime 0 = forever); slots ``{ns}_sec``, ``{ns}_pose``."""
+    prefix = f'{style.ns}_'
+    (layout.stamp(frame_id, prefix).string(style.ns)
+     .constant('<i4', (style.marker_id, style.marker_type, 0))
+     .slot(f'{prefix}pose', '<f8', 7).constant('<f8', style.scale).constant('<f4', style.color)
+     .constant('<i4', 0).constant('<u4', 0)      # lifetime
+     .constant('u1', 0)                          # frame_locked
+     .uint32(0).uint32(0)                        # points, colors
+     .string('')                                 # texture_resource
+     .constant('<i4', (0, 0)).string('').string('').uint32(0)  # texture: header, format, data
+     .uint32(0)                                  # uv_coordinates
+     .string('').string('')                      # text, mesh_resource
+     .string('').uint32(0)                       # mesh_file: filename, data
+     .constant('u1', 0))                         # mesh_use_embedded_materials
+    return layout
+
+
+def marker_array_layout(frame_id: str, styles: Sequence[MarkerStyle]) -> CdrLayout:
+    """Build a MarkerArray layout; slots ``{ns}_sec``, ``{ns}_nanosec``, ``{ns}_pose`` each."""
+    layout = CdrLayout().uint32(len(styles))
+    for style in styles:
+        _marker(layout, frame_id, style)
+    return layout
+
+
+class PathLayouts:
+    """nav_msgs/Path assembled from pieces: a header and pose elements packed once each.
+
+    The element bytes depend only on their offset in the message, and every element after
+    the first starts 8-aligned (it ends with float64s), so a growing path is the header,
+    the first element and the others, concatenated.
+    """
+
+    def __init__(self, frame_id: str) -> None:
+        self.head = CdrLayout().stamp(frame_id).slot('count', '<u4')
+        self.first = CdrLayout.fragment(self.head.end_offset).stamp(frame_id).slot(
+            'pose', '<f8', 7)
+        self.rest = CdrLayout.fragment(self.first.end_offset).stamp(frame_id).slot(
+            'pose', '<f8', 7)
+        assert self.rest.size % 8 == 0
+
+    def elements(self, index: int, sec: np.ndarray, nanosec: np.ndarray,
+                 pose: np.ndarray) -> bytes:
+        """Bytes of elements ``index``, ``index + 1``, ... (stamps and (K, 7) poses)."""
+        if len(pose) == 0:
+            return b''
+        if index > 0:
+            return self.rest.pack(sec=sec, nanosec=nanosec, pose=pose).tobytes()
+        return (self.first.pack(sec=sec[:1], nanosec=nanosec[:1], pose=pose[:1]).tobytes()
+                + self.elements(1, sec[1:], nanosec[1:], pose[1:]))
+
+    def elements_size(self, count: int) -> int:
+        """Bytes of the first ``count`` elements."""
+        return 0 if count == 0 else self.first.size + (count - 1) * self.rest.size
+
+    def message(self, stamp_ns: int, count: int, elements: bytes | bytearray) -> bytes:
+        """Assemble the Path of header stamp ``stamp_ns`` and the first ``count`` elements."""
+        sec, nanosec = divmod(stamp_ns, _NS_PER_S)
+        head = self.head.pack(sec=np.array([sec]), nanosec=np.array([nanosec]),
+                              count=np.array([count]))
+        return head.tobytes() + bytes(elements[:self.elements_size(count)])
+
+
+def virtual_target_position(state: np.ndarray, path_error: np.ndarray) -> np.ndarray:
+    """Position of the virtual target P from the state and the path errors, m (NED).
+
+    Eq (6) solved for P: ``[s, e, h] = R_b^n(theta, psi)^T (eta - P)`` with
+    ``R_b^n = Rz(psi) Ry(theta)``, so ``P = eta - R_b^n [s, e, h]``.
+
+    Parameters
+    ----------
+    state : np.ndarray
+        (K, 10) rows of the state, :data:`~auv_nacfb.core.runlog.STATE_LABELS` order.
+    path_error : np.ndarray
+        (K, 11) rows of the path errors, :data:`~auv_nacfb.core.runlog.PATH_ERROR_LABELS`.
+
+    Returns
+    -------
+    np.ndarray
+        (K, 3) x, y, z of P.
+    """
+    ix = {label: i for i, label in enumerate(STATE_LABELS)}
+    theta, psi = state[:, ix['theta']], state[:, ix['psi']]
+    s, e, h = (path_error[:, PATH_ERROR_LABELS.index(name)] for name in ('s', 'e', 'h'))
+    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    horizontal = ct * s + st * h
+    offset = np.column_stack((cp * horizontal - sp * e, sp * horizontal + cp * e,
+                              -st * s + ct * h))
+    return state[:, [ix['x'], ix['y'], ix['z']]] - offset
 
 
 def odometry_layout(frame_id: str, child_frame_id: str) -> CdrLayout:
@@ -322,12 +510,14 @@ class RunBagWriter:
         zstd-compress the MCAP chunks (about 4x smaller, slower to write).
     contract : Contract, optional
         The topic contract; by default :func:`~auv_nacfb.contract.load_contract`.
+    viewer : bool
+        Also write the viewer topics :data:`VIEWER_TOPICS` (module docstring).
     """
 
     def __init__(self, path: str | Path, telemetry_labels: Sequence[str],
                  desired_path: np.ndarray, metadata: dict, *,
                  chunk_size: int = DEFAULT_CHUNK_SIZE, compress: bool = False,
-                 contract: Contract | None = None) -> None:
+                 contract: Contract | None = None, viewer: bool = False) -> None:
         self.path = Path(path)
         if self.path.exists():
             raise FileExistsError(f'bag directory {self.path} exists already; '
@@ -338,7 +528,8 @@ class RunBagWriter:
         if points.ndim != 2 or points.shape[1] != 3:
             raise ValueError(f'desired_path must have shape (M, 3), got {points.shape}')
         self._contract = contract or load_contract()
-        self._specs = {key: self._contract.topic(key) for key in PER_ROW_TOPICS + ONCE_TOPICS}
+        self._keys = PER_ROW_TOPICS + ONCE_TOPICS + (VIEWER_TOPICS if viewer else ())
+        self._specs = {key: self._contract.topic(key) for key in self._keys}
         expected = ('t', *PATH_ERROR_LABELS)
         if self._specs['path_error'].labels != expected:
             raise ValueError(f'contract path_error labels {self._specs["path_error"].labels} '
@@ -356,6 +547,7 @@ class RunBagWriter:
             'path_error': float64_multi_array_layout(self._specs['path_error'].labels),
             'controller_state': float64_multi_array_layout(self._telemetry_labels),
         }
+        self._viewer = _ViewerTopics(self._specs) if viewer else None
         self._writer = _Rosbag2Writer(self.path, chunk_size, compress)
         self._connections: dict[str, Any] = {}
         self._last_stamp: int | None = None
@@ -363,7 +555,7 @@ class RunBagWriter:
     def __enter__(self) -> RunBagWriter:
         self._writer.set_custom_data(RUN_INFO_KEY, self._run_info)
         self._writer.open()
-        for key in PER_ROW_TOPICS + ONCE_TOPICS:
+        for key in self._keys:
             spec = self._specs[key]
             self._connections[key] = self._writer.add_connection(
                 spec.name, spec.type, typestore=self._store,
@@ -371,6 +563,10 @@ class RunBagWriter:
         return self
 
     def __exit__(self, *exc_info: object) -> None:
+        if exc_info[0] is None and self._viewer is not None and self._last_stamp is not None:
+            final = self._viewer.final_trail(self._last_stamp)
+            if final is not None:
+                self._writer.write(self._connections['trail'], self._last_stamp, final)
         self._writer.__exit__(*exc_info)
 
     def _write_once(self, stamp: int) -> None:
@@ -389,6 +585,16 @@ class RunBagWriter:
                  for x, y, z in self._desired_path.tolist()]
         messages = {'desired_path': types['nav_msgs/msg/Path'](header=header, poses=poses),
                     'run_info': types['std_msgs/msg/String'](data=self._run_info)}
+        if self._viewer is not None:
+            spec = self._specs['tf_static']
+            transform = types['geometry_msgs/msg/TransformStamped'](
+                header=types['std_msgs/msg/Header'](stamp=header.stamp,
+                                                    frame_id=spec.frame_id),
+                child_frame_id=spec.child_frame_id,
+                transform=types['geometry_msgs/msg/Transform'](
+                    translation=types['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0),
+                    rotation=quat(*ENU_FROM_NED_QUATERNION)))
+            messages['tf_static'] = types['tf2_msgs/msg/TFMessage'](transforms=[transform])
         for key, message in messages.items():
             raw = self._store.serialize_cdr(message, self._specs[key].type)
             self._writer.write(self._connections[key], stamp, raw)
@@ -447,11 +653,93 @@ class RunBagWriter:
             'controller_state': self._layouts['controller_state'].pack(
                 data=np.column_stack((t, log.telemetry[rows]))),
         }
+        extra: dict[int, list[tuple[Any, bytes]]] = {}
+        if self._viewer is not None:
+            target = virtual_target_position(state, np.asarray(log.path_error[rows], dtype=float))
+            for key, row, raw in self._viewer.messages(ns, pose, target):
+                extra.setdefault(row, []).append((self._connections[key], raw))
         write = self._writer.write
         channels = [(self._connections[key], packed[key]) for key in PER_ROW_TOPICS]
         for k, stamp_ns in enumerate(ns.tolist()):
             for connection, messages in channels:
                 write(connection, stamp_ns, messages[k].tobytes())
+            for connection, raw in extra.get(k, ()):
+                write(connection, stamp_ns, raw)
+
+
+class _ViewerTopics:
+    """The decimated viewer messages of consecutive blocks of rows (module docstring)."""
+
+    def __init__(self, specs: dict[str, TopicSpec]) -> None:
+        tf, frame = specs['tf'], specs['markers'].frame_id
+        self._tf = tf_message_layout(tf.frame_id, tf.child_frame_id)
+        self._markers = marker_array_layout(frame, (VEHICLE_MARKER, TARGET_MARKER))
+        self._trail = PathLayouts(specs['trail'].frame_id)
+        self._trail_elements = bytearray()
+        self._trail_count = 0
+        self._trail_last_row_stamp: int | None = None
+        self._last_row: tuple[int, np.ndarray] | None = None
+        self._trail_published_at: int | None = None
+        # last stamp // period per decimated stream; stamps are >= 0, so -1 is 'none yet'
+        self._bucket = {'tf': -1, 'markers': -1, 'trail_point': -1, 'trail': -1}
+
+    def _rows(self, stream: str, ns: np.ndarray, period: int) -> np.ndarray:
+        bucket = ns // period
+        previous = np.concatenate(([self._bucket[stream]], bucket[:-1]))
+        self._bucket[stream] = int(bucket[-1])
+        return np.flatnonzero(bucket != previous)
+
+    def messages(self, ns: np.ndarray, pose: np.ndarray, target: np.ndarray
+                 ) -> list[tuple[str, int, bytes]]:
+        """(contract key, row in the block, CDR bytes) of the viewer messages of a block.
+
+        ``ns`` (K,) stamps, ``pose`` (K, 7) x y z qx qy qz qw, ``target`` (K, 3) P.
+        """
+        sec, nanosec = np.divmod(ns, _NS_PER_S)
+        out: list[tuple[str, int, bytes]] = []
+        rows = self._rows('tf', ns, TF_PERIOD_NS)
+        packed = self._tf.pack(sec=sec[rows], nanosec=nanosec[rows],
+                               translation=pose[rows, :3], rotation=pose[rows, 3:])
+        out += [('tf', int(k), packed[i].tobytes()) for i, k in enumerate(rows)]
+
+        rows = self._rows('markers', ns, MARKER_PERIOD_NS)
+        target_pose = np.zeros((len(rows), 7))
+        target_pose[:, :3] = target[rows]
+        target_pose[:, 6] = 1.0
+        packed = self._markers.pack(
+            vehicle_sec=sec[rows], vehicle_nanosec=nanosec[rows], vehicle_pose=pose[rows],
+            virtual_target_sec=sec[rows], virtual_target_nanosec=nanosec[rows],
+            virtual_target_pose=target_pose)
+        out += [('markers', int(k), packed[i].tobytes()) for i, k in enumerate(rows)]
+
+        points = self._rows('trail_point', ns, TRAIL_POINT_PERIOD_NS)
+        first_count = self._trail_count
+        self._trail_elements += self._trail.elements(self._trail_count, sec[points],
+                                                     nanosec[points], pose[points])
+        self._trail_count += len(points)
+        if len(points):
+            self._trail_last_row_stamp = int(ns[points[-1]])
+        for k in self._rows('trail', ns, TRAIL_PERIOD_NS):
+            count = first_count + int(np.searchsorted(points, k, side='right'))
+            out.append(('trail', int(k), self._trail.message(int(ns[k]), count,
+                                                             self._trail_elements)))
+            self._trail_published_at = int(ns[k])
+        self._last_row = (int(ns[-1]), pose[-1].copy())
+        return out
+
+    def final_trail(self, stamp: int) -> bytes | None:
+        """Return the whole trail (last row added) at ``stamp``; None if just published."""
+        if self._last_row is None or self._trail_published_at == stamp:
+            return None
+        last_stamp, last_pose = self._last_row
+        if self._trail_last_row_stamp != last_stamp:
+            sec, nanosec = divmod(last_stamp, _NS_PER_S)
+            self._trail_elements += self._trail.elements(
+                self._trail_count, np.array([sec]), np.array([nanosec]), last_pose[None, :])
+            self._trail_count += 1
+            self._trail_last_row_stamp = last_stamp
+        self._trail_published_at = stamp
+        return self._trail.message(stamp, self._trail_count, self._trail_elements)
 
 
 def _tau_wrench(tau: np.ndarray) -> np.ndarray:
@@ -463,7 +751,8 @@ def _tau_wrench(tau: np.ndarray) -> np.ndarray:
 
 
 def write_run_bag(path: str | Path, log: RunLog, desired_path: np.ndarray, metadata: dict, *,
-                  chunk_size: int = DEFAULT_CHUNK_SIZE, compress: bool = False) -> Path:
+                  chunk_size: int = DEFAULT_CHUNK_SIZE, compress: bool = False,
+                  viewer: bool = False) -> Path:
     """Write the ``log.n`` filled rows of a run to a new rosbag2 MCAP directory.
 
     Parameters
@@ -481,6 +770,9 @@ def write_run_bag(path: str | Path, log: RunLog, desired_path: np.ndarray, metad
         MCAP chunk size in bytes.
     compress : bool
         zstd-compress the MCAP chunks.
+    viewer : bool
+        Also write ``/tf``, ``/tf_static``, ``/auv/markers`` and ``/auv/trail`` for a viewer
+        (Foxglove; see docs/bags.md).
 
     Returns
     -------
@@ -489,7 +781,7 @@ def write_run_bag(path: str | Path, log: RunLog, desired_path: np.ndarray, metad
     """
     _check_log(log)
     with RunBagWriter(path, log.telemetry_labels, desired_path, metadata,
-                      chunk_size=chunk_size, compress=compress) as writer:
+                      chunk_size=chunk_size, compress=compress, viewer=viewer) as writer:
         writer.write_rows(log)
     return Path(path)
 

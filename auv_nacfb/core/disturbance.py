@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 
 @dataclass(frozen=True)
@@ -55,6 +54,7 @@ class GaussMarkov:
         d = np.zeros((n_steps, len(self.a)))
         if not self.enabled or n_steps < 2:
             return d
+        from scipy.signal import lfilter  # lazy: scipy.signal costs ~0.5 s to import
         noise = rng.standard_normal((n_steps - 1, len(self.a)))
         for i in range(len(self.a)):
             d[1:, i] = lfilter([self.b[i]], [1.0, -self.a[i]], noise[:, i])

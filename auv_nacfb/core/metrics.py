@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
+from auv_nacfb.core import validate as cv
+from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.core.runlog import TAU_LABELS, RunLog
 
 ERROR_LABELS = ('s', 'e', 'h', 'theta_e', 'psi_e')
@@ -21,6 +24,21 @@ class KpiSettings:
 
     convergence_radius: float = 1.0
     steady_window: tuple[float, float] = (100.0, 200.0)
+
+
+def kpi_settings_from_config(config: Mapping) -> KpiSettings:
+    """Validate the ``metrics`` section (convergence radius, steady window)."""
+    sec = config.get('metrics', {})
+    if not isinstance(sec, Mapping):
+        raise ConfigError('metrics', sec, 'must be a mapping of parameters')
+    settings = KpiSettings()
+    radius = (cv.number(sec, 'convergence_radius', 'metrics', low=0.0, low_open=True)
+              if 'convergence_radius' in sec else settings.convergence_radius)
+    window = (cv.vector(sec, 'steady_window', 'metrics', 2, low=0.0)
+              if 'steady_window' in sec else settings.steady_window)
+    if window[1] <= window[0]:
+        raise ConfigError('metrics.steady_window', list(window), 'must be [t0, t1] with t0 < t1')
+    return KpiSettings(radius, tuple(window))
 
 
 def convergence_time(t: np.ndarray, distance: np.ndarray, radius: float) -> float | None:
