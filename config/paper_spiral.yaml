@@ -9,6 +9,12 @@
       # theta(0)=0, psi(0)=45 deg, velocities 0
       initial_state: [10.0, -5.0, 0.0, 0.0, 0.7853981633974483, 0.0, 0.0, 0.0, 0.0, 0.0]
       max_abs_pitch: 1.3962634  # rad (80 deg): a run stops before psi_dot = r/cos(theta) blows up
+      # ROS graph only (docs/ros_graph.md): lockstep (simulated time, reproducible) or
+      # realtime (wall clock, as with a vehicle driver)
+      mode: lockstep
+      step_timeout: 2.0         # s wall: the plant waits this long for a step's inputs
+      startup_timeout: 10.0     # s wall: for the graph to connect before step 0
+      wait_for_odom_subscribers: 0   # 0 = auto (guidance + controller [+ disturbance])
     path:
       type: spiral
       spiral: {radius: 50.0, angular_rate: 0.6, depth_rate: -1.0, depth_offset: -1.0}

@@ -11,7 +11,7 @@ frames:
   world: world_ned
   body: base_link_frd
 qos_profiles:
-  state:   {reliability: reliable, durability: volatile, history: keep_last, depth: 10}
+  state:   {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
   latched: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}
   clock:   {reliability: reliable, durability: volatile, history: keep_last, depth: 1}
   tf:      {reliability: reliable, durability: volatile, history: keep_last, depth: 100}

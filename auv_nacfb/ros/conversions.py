@@ -1,0 +1,276 @@
+"""Messages <-> plain numbers: the only module of the package that touches message fields.
+
+Every topic name, type, frame id and QoS comes from the topic contract
+(``msg_defs/contract.yaml`` through :func:`auv_nacfb.contract.load_contract`); the field
+mappings below are the ones the contract documents (state, wrench, disturbance, labelled
+arrays). Stamps are integer nanoseconds (``t_k = k * round(dt * 1e9)``) so that equality of
+stamps is exact; seconds are only derived from them.
+
+Conventions (DESIGN.md section 3): NED world, FRD body, state
+``x = [x, y, z, theta, psi, u, v, w, q, r]``; orientation is the quaternion of
+``q = Rz(psi) Ry(theta)`` (roll 0) and the twist is in body axes.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry, Path
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from auv_nacfb.bag.reader import pitch_yaw_from_quaternion
+from auv_nacfb.bag.writer import quaternion_from_pitch_yaw
+from auv_nacfb.contract import TopicSpec, load_contract
+
+NS_PER_S = 1_000_000_000
+
+_RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE,
+                'best_effort': ReliabilityPolicy.BEST_EFFORT,
+                'system_default': ReliabilityPolicy.SYSTEM_DEFAULT}
+_DURABILITY = {'volatile': DurabilityPolicy.VOLATILE,
+               'transient_local': DurabilityPolicy.TRANSIENT_LOCAL,
+               'system_default': DurabilityPolicy.SYSTEM_DEFAULT}
+_HISTORY = {'keep_last': HistoryPolicy.KEEP_LAST, 'keep_all': HistoryPolicy.KEEP_ALL,
+            'system_default': HistoryPolicy.SYSTEM_DEFAULT}
+
+
+# --- contract, types and QoS ------------------------------------------------------------------
+
+def topic(key: str) -> TopicSpec:
+    """Return the contract entry ``key`` (``'odom'``, ``'wrench_cmd'``, ...)."""
+    return load_contract().topic(key)
+
+
+def message_class(type_name: str) -> type:
+    """Import the message class named ``'pkg/msg/Name'`` (e.g. ``'nav_msgs/msg/Odometry'``).
+
+    Raises
+    ------
+    ValueError
+        The name is not of the form ``pkg/msg/Name`` or the package has no such message.
+    """
+    package, kind, name = (type_name.split('/') + ['', '', ''])[:3]
+    if kind != 'msg' or not package or not name:
+        raise ValueError(f'message type {type_name!r} is not of the form pkg/msg/Name')
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(f'message type {type_name!r} cannot be imported ({error})') from error
+
+
+def qos_profile(qos: Mapping[str, Any]) -> QoSProfile:
+    """Build a QoS profile from a contract QoS mapping (``TopicSpec.qos``)."""
+    return QoSProfile(reliability=_RELIABILITY[qos['reliability']],
+                      durability=_DURABILITY[qos['durability']],
+                      history=_HISTORY[qos['history']], depth=int(qos['depth']))
+
+
+def publisher(node: Node, key: str) -> Publisher:
+    """Create the publisher of contract topic ``key`` (name, type and QoS from the contract)."""
+    spec = topic(key)
+    return node.create_publisher(message_class(spec.type), spec.name, qos_profile(spec.qos))
+
+
+def subscription(node: Node, key: str, callback: Callable[[Any], None]) -> Subscription:
+    """Create a subscription to contract topic ``key`` (name, type and QoS from the contract)."""
+    spec = topic(key)
+    return node.create_subscription(message_class(spec.type), spec.name, callback,
+                                    qos_profile(spec.qos))
+
+
+# --- time -------------------------------------------------------------------------------------
+
+def stamp_from_ns(ns: int) -> Time:
+    """builtin_interfaces/Time of ``ns`` nanoseconds (>= 0)."""
+    sec, nanosec = divmod(int(ns), NS_PER_S)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def ns_from_stamp(stamp: Time) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time."""
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
+
+def seconds_from_ns(ns: int) -> float:
+    """Seconds of ``ns`` nanoseconds (correctly rounded: ``10_000_000 -> 0.01``)."""
+    return ns / NS_PER_S
+
+
+def clock_message(ns: int) -> Clock:
+    """rosgraph_msgs/Clock at ``ns``."""
+    return Clock(clock=stamp_from_ns(ns))
+
+
+# --- state <-> nav_msgs/Odometry --------------------------------------------------------------
+
+def odometry_from_state(state: Sequence[float], ns: int) -> Odometry:
+    """Odometry of the state ``[x, y, z, theta, psi, u, v, w, q, r]`` stamped ``ns``.
+
+    Pose in the world frame (NED), orientation = quaternion of Rz(psi) Ry(theta); twist in
+    the body frame (FRD): linear (u, v, w), angular (0, q, r). Covariances stay zero.
+    """
+    spec = topic('odom')
+    x, y, z, theta, psi, u, v, w, q, r = (float(value) for value in state)
+    msg = Odometry()
+    msg.header.stamp = stamp_from_ns(ns)
+    msg.header.frame_id = spec.frame_id
+    msg.child_frame_id = spec.child_frame_id
+    position = msg.pose.pose.position
+    position.x, position.y, position.z = x, y, z
+    qx, qy, qz, qw = quaternion_from_pitch_yaw(np.float64(theta), np.float64(psi)).tolist()
+    orientation = msg.pose.pose.orientation
+    orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
+    linear, angular = msg.twist.twist.linear, msg.twist.twist.angular
+    linear.x, linear.y, linear.z = u, v, w
+    angular.y, angular.z = q, r
+    return msg
+
+
+def state_from_odometry(msg: Odometry) -> list[float]:
+    """Return the 10 state values of an Odometry (theta, psi from the quaternion).
+
+    psi comes back in (-pi, pi]: the batch state may have wound up, every user wraps it.
+    """
+    position = msg.pose.pose.position
+    o = msg.pose.pose.orientation
+    theta, psi = pitch_yaw_from_quaternion(np.array((o.x, o.y, o.z, o.w)))
+    linear, angular = msg.twist.twist.linear, msg.twist.twist.angular
+    return [position.x, position.y, position.z, float(theta), float(psi),
+            linear.x, linear.y, linear.z, angular.y, angular.z]
+
+
+# --- tau and disturbance <-> geometry_msgs/WrenchStamped --------------------------------------
+
+def wrench_from_tau(tau: Sequence[float], ns: int, key: str = 'wrench_cmd') -> WrenchStamped:
+    """WrenchStamped of ``[tau_u, tau_q, tau_r]``: force.x, torque.y, torque.z (N, N m)."""
+    msg = WrenchStamped()
+    msg.header.stamp = stamp_from_ns(ns)
+    msg.header.frame_id = topic(key).frame_id
+    tau_u, tau_q, tau_r = (float(value) for value in tau)
+    msg.wrench.force.x = tau_u
+    msg.wrench.torque.y, msg.wrench.torque.z = tau_q, tau_r
+    return msg
+
+
+def tau_from_wrench(msg: WrenchStamped) -> list[float]:
+    """``[tau_u, tau_q, tau_r]`` of a wrench_cmd / wrench_applied message."""
+    return [msg.wrench.force.x, msg.wrench.torque.y, msg.wrench.torque.z]
+
+
+def wrench_from_disturbance(d: Sequence[float], ns: int) -> WrenchStamped:
+    """WrenchStamped of ``[d_u, d_v, d_w, d_q, d_r]``: the disturbance message.
+
+    force = (d_u, d_v, d_w), torque = (0, d_q, d_r), in N and N m, body axes.
+    """
+    msg = WrenchStamped()
+    msg.header.stamp = stamp_from_ns(ns)
+    msg.header.frame_id = topic('disturbance').frame_id
+    d_u, d_v, d_w, d_q, d_r = (float(value) for value in d)
+    force, torque = msg.wrench.force, msg.wrench.torque
+    force.x, force.y, force.z = d_u, d_v, d_w
+    torque.y, torque.z = d_q, d_r
+    return msg
+
+
+def disturbance_from_wrench(msg: WrenchStamped) -> list[float]:
+    """``[d_u, d_v, d_w, d_q, d_r]`` of a disturbance message."""
+    force, torque = msg.wrench.force, msg.wrench.torque
+    return [force.x, force.y, force.z, torque.y, torque.z]
+
+
+# --- labelled std_msgs/Float64MultiArray ------------------------------------------------------
+
+def labelled_array(labels: Sequence[str], t: float, values: Sequence[float]
+                   ) -> Float64MultiArray:
+    """Float64MultiArray with ``layout.dim[0].label = ','.join(labels)`` and data ``[t, *values]``.
+
+    ``labels`` includes the leading ``'t'``; ``len(values)`` must be ``len(labels) - 1``.
+    """
+    data = [float(t), *(float(value) for value in values)]
+    if len(data) != len(labels):
+        raise ValueError(f'{len(labels)} labels for {len(data)} values (t included)')
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=','.join(labels), size=len(data),
+                                          stride=len(data))]
+    msg.data = data
+    return msg
+
+
+def labels_of(msg: Float64MultiArray) -> tuple[str, ...]:
+    """Return the labels carried in ``layout.dim[0].label`` (empty without a dimension)."""
+    return tuple(msg.layout.dim[0].label.split(',')) if msg.layout.dim else ()
+
+
+def values_of(msg: Float64MultiArray, labels: Sequence[str]) -> tuple[float, list[float]]:
+    """``(t, values)`` of a labelled array, checking that it carries exactly ``labels``.
+
+    Raises
+    ------
+    ValueError
+        The layout names other labels or the data has another length.
+    """
+    carried = labels_of(msg)
+    if carried != tuple(labels) or len(msg.data) != len(labels):
+        raise ValueError(f'labelled array carries {carried} ({len(msg.data)} values), '
+                         f'expected {tuple(labels)}')
+    data = msg.data.tolist()
+    return data[0], data[1:]
+
+
+def path_error_message(ns: int, err: Sequence[float]) -> Float64MultiArray:
+    """/auv/path_error of the 11 ``guidance.path_errors`` values at stamp ``ns``."""
+    return labelled_array(topic('path_error').labels, seconds_from_ns(ns), err)
+
+
+def path_error_from_message(msg: Float64MultiArray) -> tuple[float, list[float]]:
+    """``(t, err)`` of a /auv/path_error message (err: the 11 path_errors values)."""
+    return values_of(msg, topic('path_error').labels)
+
+
+def telemetry_message(labels: Sequence[str], ns: int, telemetry: Sequence[float]
+                      ) -> Float64MultiArray:
+    """/auv/controller/state: ``labels`` are the controller's telemetry_labels (without 't')."""
+    return labelled_array(('t', *labels), seconds_from_ns(ns), telemetry)
+
+
+def telemetry_from_message(msg: Float64MultiArray) -> tuple[float, dict[str, float]]:
+    """``(t, {label: value})`` of a /auv/controller/state message."""
+    labels = labels_of(msg)
+    t, values = values_of(msg, labels)
+    return t, dict(zip(labels[1:], values, strict=True))
+
+
+# --- desired path -> nav_msgs/Path ------------------------------------------------------------
+
+def path_message(points: np.ndarray, ns: int) -> Path:
+    """nav_msgs/Path of the (M, 3) NED ``points`` (orientations left at identity)."""
+    frame = topic('desired_path').frame_id
+    stamp = stamp_from_ns(ns)
+    msg = Path()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame
+    poses = []
+    for x, y, z in np.asarray(points, dtype=float).tolist():
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        pose.header.frame_id = frame
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
+        poses.append(pose)
+    msg.poses = poses
+    return msg
+
+
+def points_from_path(msg: Path) -> np.ndarray:
+    """(M, 3) positions of a nav_msgs/Path."""
+    return np.array([(p.pose.position.x, p.pose.position.y, p.pose.position.z)
+                     for p in msg.poses], dtype=float).reshape(-1, 3)

@@ -1,0 +1,90 @@
+"""disturbance_generator: the Gauss-Markov disturbances of eq (47) as a ROS 2 node.
+
+The noise comes from ``numpy.random.default_rng(sim.seed)``, one ``standard_normal(5)``
+draw per step, so the numbers are those of ``GaussMarkov.sequence`` in the batch run. On
+``/auv/odom`` stamped ``t_k`` the node publishes ``d_k`` on ``/auv/disturbance`` with that
+stamp, then steps to ``d_k+1``. In lockstep the step index is ``t_k / dt`` (a missed
+odometry is caught up by stepping); in realtime every newer odometry is one step. An
+odometry with the last stamp (re-published by the plant) is answered with the same message
+again, an older one is ignored. With ``disturbance.enabled: false`` it publishes zeros.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from rclpy.node import Node
+
+from auv_nacfb.core.disturbance import GaussMarkov
+from auv_nacfb.core.scenario import Scenario
+from auv_nacfb.ros import conversions as conv
+from auv_nacfb.ros import params
+
+
+def validate(config: dict) -> tuple[Scenario, params.NodeSettings]:
+    """Return the scenario and node settings of ``config`` (or raise ConfigError)."""
+    return Scenario.from_config(config), params.NodeSettings.from_config(config)
+
+
+class DisturbanceGenerator(Node):
+    """Disturbance node: one d_k per odometry stamp."""
+
+    NODE_NAME = 'disturbance_generator'
+
+    def __init__(self) -> None:
+        super().__init__(self.NODE_NAME, **params.NODE_OPTIONS)
+        scenario, settings = params.configure(self, validate, ('sim.mode',))
+        params.guard_runtime_changes(self, validate)
+        self.lockstep = settings.mode == 'lockstep'
+        self.step_ns = round(scenario.sim.dt * conv.NS_PER_S)
+        self.process = GaussMarkov(scenario.disturbance, scenario.sim.dt)
+        self.rng = np.random.default_rng(scenario.sim.seed)
+        self.d = self.process.initial(self.rng)
+        self.index = 0            # the step d belongs to
+        self.last_ns = -1
+        self.counters = {'published': 0, 'repeated': 0, 'stale': 0, 'caught_up': 0}
+        self.last_msg = None
+        self.pub = conv.publisher(self, 'disturbance')
+        conv.subscription(self, 'odom', self.on_odom)
+
+    def step(self) -> None:
+        """d_k -> d_k+1 with one draw of 5 standard normals."""
+        self.d = self.process.step(self.d, self.rng.standard_normal(len(self.d)))
+        self.index += 1
+
+    def on_odom(self, msg) -> None:
+        """Publish the disturbance of this stamp's step, then step."""
+        ns = conv.ns_from_stamp(msg.header.stamp)
+        if ns == self.last_ns and self.last_msg is not None:
+            self.counters['repeated'] += 1
+            self.pub.publish(self.last_msg)
+            return
+        if ns < self.last_ns:
+            self.counters['stale'] += 1
+            return
+        if self.lockstep:
+            k = (ns + self.step_ns // 2) // self.step_ns
+            if k < self.index:
+                self.counters['stale'] += 1
+                return
+            while self.index < k:
+                self.step()
+                self.counters['caught_up'] += 1
+        self.last_ns = ns
+        self.last_msg = conv.wrench_from_disturbance(self.d.tolist(), ns)
+        self.pub.publish(self.last_msg)
+        self.counters['published'] += 1
+        self.step()
+
+    def destroy_node(self) -> None:
+        """Log the counters, then destroy."""
+        params.exit_logger(self).info(', '.join(f'{k} {v}' for k, v in self.counters.items()))
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the disturbance_generator node (exit 0, or 2 on bad parameters)."""
+    return params.spin_node(DisturbanceGenerator, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
