@@ -11,7 +11,13 @@ PACKAGE_NAME = 'auv_nacfb'
 # One 'name = auv_nacfb.ros.<module>:main' per node, run by `ros2 run auv_nacfb <name>`
 # (setup.cfg puts the scripts in lib/auv_nacfb). Planned: plant_sim, path_guidance,
 # nacfb_controller, disturbance_generator, bag_recorder.
-ROS_EXECUTABLES = []
+ROS_EXECUTABLES = [
+    'plant_sim = auv_nacfb.ros.plant_sim:main',
+    'path_guidance = auv_nacfb.ros.path_guidance:main',
+    'nacfb_controller = auv_nacfb.ros.controller_node:main',
+    'disturbance_generator = auv_nacfb.ros.disturbance_node:main',
+    'bag_recorder = auv_nacfb.ros.bag_recorder:main',
+]
 # ----------------------------------------------------------------------------------------------
 
 

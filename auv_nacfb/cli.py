@@ -48,6 +48,13 @@ def _parser() -> argparse.ArgumentParser:
                        help='sweep file, e.g. config/sweeps/paper_comparison.yaml')
     sweep.add_argument('--out', type=Path, help='output directory (default runs/sweeps/<name>)')
     sweep.add_argument('--jobs', type=int, help='worker processes (default: every core)')
+    from auv_nacfb.launch import add_arguments as add_launch_arguments
+    add_launch_arguments(sub.add_parser(
+        'launch', help='run a ROS 2 YAML launch file (subset; see auv_nacfb/launch.py)'))
+    from auv_nacfb.bag import recover, tools
+    for add in (tools.add_info_parser, tools.add_plot_parser, tools.add_compare_parser,
+                tools.add_export_parser, recover.add_bag_parser):
+        add(sub)
     return parser
 
 
@@ -95,6 +102,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args, args.overwrite)
         if args.command == 'demo':
             return _run(args, overwrite=True)
+        if args.command == 'launch':
+            from auv_nacfb.launch import run as run_launch
+            return run_launch(args)
+        if getattr(args, 'handler', None) is not None:  # info, plot, compare, export, bag
+            return args.handler(args)
         if args.command == 'sweep':
             from auv_nacfb.sweep import run_sweep
             _, rows, _ = run_sweep(args.file, args.out, args.jobs)

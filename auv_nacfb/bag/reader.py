@@ -260,8 +260,10 @@ def _rebuild(reader: AnyReader, spec: dict, types: dict[str, str], raws: dict[st
     stamps, pose, twist = _decode_odometry(reader, types[odom], raws[odom])
     order = np.argsort(stamps, kind='stable')
     stamps, pose, twist = stamps[order], pose[order], twist[order]
-    if np.any(np.diff(stamps) <= 0):
-        raise _bag_error(bag_path, f'{odom} stamps are not unique')
+    # A lockstep plant re-publishes a step whose inputs timed out: the same stamp, the same
+    # state. Keep one row per stamp (the last copy).
+    last = np.append(np.diff(stamps) != 0, True)
+    stamps, pose, twist = stamps[last], pose[last], twist[last]
 
     state_topic = spec['controller_state'].name
     telemetry_labels: tuple[str, ...] = ()

@@ -1,0 +1,501 @@
+"""The ``bag_recorder`` node: every contract topic, as received, into a rosbag2 MCAP bag.
+
+What ``ros2 bag record`` of the contract topics would write, without rosbag2: a rosbag2
+directory (``metadata.yaml`` version 9 + one ``.mcap``, ros2msg schemas of the Kilted
+types, cdr, the contract's offered QoS) written with rosbags through the small-chunk
+writer of :mod:`auv_nacfb.bag.writer` (a killed recorder loses at most the open chunk).
+
+* Subscriptions: every topic of ``msg_defs/contract.yaml`` except the ones this node
+  publishes, as serialized messages (``raw=True``: no deserialisation), with the
+  contract's reliability and durability (``transient_local`` for the latched
+  ``/auv/desired_path``) and a deep queue (:data:`RECORDER_DEPTH`): the callbacks only
+  write into the open chunk, so the recorder never holds up the lockstep.
+* Log time of a message: its header stamp (Odometry, WrenchStamped, Path), the clock of
+  ``/clock``, ``data[0]`` for a ``Float64MultiArray`` whose first label is ``t`` (the step
+  stamp, exactly what :mod:`auv_nacfb.bag.reader` matches rows on), else the last
+  ``/clock`` time seen, else the receive time (system clock).
+* Run metadata: at start-up the node builds the run's :class:`~auv_nacfb.core.scenario.
+  Scenario` from its own parameters (it is started with the same ``--params-file`` set
+  and ``-p`` overrides as the other nodes; every parameter is declared from the overrides
+  and :func:`~auv_nacfb.config.unflatten` gives the configuration tree), publishes
+  :func:`~auv_nacfb.experiment.run_metadata` as JSON on ``/auv/run_info`` (latched),
+  writes it into the bag before the first message and into ``metadata.yaml``
+  custom_data. An invalid configuration or bag path: one error line, exit code 2.
+* SIGINT/SIGTERM: the messages still queued are taken (until none came for 0.2 s), then
+  the bag is closed (MCAP summary, ``metadata.yaml``) and the node exits 0. The closing
+  log line and custom_data ``auv_nacfb.recorder`` give the message counts and the cost
+  (callback time, CPU time).
+
+* Start-up: ``/auv/odom`` is subscribed last, once every other volatile topic expected in
+  the run has a matched writer (plus 0.5 s for the writers' side of the matching), at
+  most ``bag.wait_for_publishers`` s. A plant_sim that waits for the recorder among its
+  odom subscribers (``sim.wait_for_odom_subscribers``) then starts step 0 only when no
+  message of the run can be lost to discovery.
+
+Parameters (besides the run configuration): ``bag.path`` (string, required, must not
+exist), ``bag.chunk_size`` (int, bytes, default 65536), ``bag.compress`` (bool, zstd
+chunks, default false), ``bag.wait_for_publishers`` (double, s, default 5.0, 0: no wait).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import signal
+import struct
+import sys
+import time
+from array import array
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from auv_nacfb.bag.writer import (
+    DEFAULT_CHUNK_SIZE,
+    RUN_INFO_KEY,
+    _Rosbag2Writer,
+    metadata_json,
+    offered_qos,
+    typestore,
+)
+from auv_nacfb.config import unflatten
+from auv_nacfb.contract import TopicSpec, load_contract
+from auv_nacfb.core.errors import ConfigError
+
+NODE_NAME = 'bag_recorder'
+EXIT_OK = 0
+EXIT_CONFIG = 2
+#: Subscription queue depth: room for a burst while a chunk is written (the publishers'
+#: own depth is the contract's).
+RECORDER_DEPTH = 1000
+#: Wall time, s, the recorder waits for the other topics' writers before subscribing to
+#: /auv/odom (below plant_sim's sim.startup_timeout, 10 s).
+DEFAULT_WAIT_FOR_PUBLISHERS = 5.0
+#: Wall time, s, waited after the writers matched, before subscribing to /auv/odom.
+DISCOVERY_SETTLE = 0.5
+#: Pause between executor wake-ups, s: the DDS threads keep filling the queues meanwhile,
+#: so each wake-up takes several messages per topic (a wake-up costs ~100 us of CPU).
+BATCH_PERIOD = 0.01
+#: At most this many messages taken per callback, so one busy topic cannot starve others.
+DRAIN_BATCH = 256
+#: After SIGINT/SIGTERM: keep taking messages until none came for DRAIN_IDLE s (at most
+#: DRAIN_MAX s), so what the other nodes sent before they stopped is in the bag.
+DRAIN_IDLE = 0.2
+DRAIN_MAX = 5.0
+RECORDER_STATS_KEY = 'auv_nacfb.recorder'
+#: Parameters that are the recorder's own or rclpy's, not the run configuration.
+OWN_PARAMETER_PREFIXES = ('bag.', 'qos_overrides.')
+RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+_NS_PER_S = 1_000_000_000
+
+_RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE,
+                'best_effort': ReliabilityPolicy.BEST_EFFORT,
+                'system_default': ReliabilityPolicy.SYSTEM_DEFAULT}
+_DURABILITY = {'volatile': DurabilityPolicy.VOLATILE,
+               'transient_local': DurabilityPolicy.TRANSIENT_LOCAL,
+               'system_default': DurabilityPolicy.SYSTEM_DEFAULT}
+_HISTORY = {'keep_last': HistoryPolicy.KEEP_LAST, 'keep_all': HistoryPolicy.KEEP_ALL,
+            'system_default': HistoryPolicy.SYSTEM_DEFAULT}
+
+
+class RecorderError(Exception):
+    """A parameter the recorder cannot run with (exit code 2)."""
+
+
+def qos_profile(spec: TopicSpec, depth: int | None = None) -> QoSProfile:
+    """Return the rclpy QoS of a contract topic, queue ``depth`` (default: the contract's)."""
+    qos = spec.qos
+    return QoSProfile(reliability=_RELIABILITY[qos['reliability']],
+                      durability=_DURABILITY[qos['durability']],
+                      history=_HISTORY[qos['history']],
+                      depth=int(qos['depth']) if depth is None else depth)
+
+
+def message_class(msgtype: str) -> type:
+    """Import the rclpy message class of ``'pkg/msg/Name'``."""
+    package, _, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+# --- log time from the serialized bytes ------------------------------------------------------
+
+def _endian(raw: bytes) -> str | None:
+    """'<' or '>' for plain CDR (XCDR1) encapsulation, None for anything else."""
+    if len(raw) < 4 or raw[0] != 0 or raw[1] not in (0, 1):
+        return None
+    return '<' if raw[1] == 1 else '>'
+
+
+def header_stamp_ns(raw: bytes) -> int | None:
+    """Return the ``header.stamp`` (or Clock ``clock``) of a message that starts with it."""
+    endian = _endian(raw)
+    if endian is None or len(raw) < 12:
+        return None
+    sec, nanosec = struct.unpack_from(endian + 'iI', raw, 4)
+    stamp = sec * _NS_PER_S + nanosec
+    return stamp if stamp >= 0 and nanosec < _NS_PER_S else None
+
+
+def _align(pos: int, size: int) -> int:
+    return pos + (-(pos - 4) % size)  # CDR alignment counts from the end of the 4-byte header
+
+
+def array_t_ns(raw: bytes) -> int | None:
+    """``round(data[0] * 1e9)`` of a Float64MultiArray whose dim[0] label starts with 't'."""
+    endian = _endian(raw)
+    if endian is None:
+        return None
+    try:
+        (ndim,) = struct.unpack_from(endian + 'I', raw, 4)
+        pos, first = 8, None
+        for index in range(ndim):
+            pos = _align(pos, 4)
+            (length,) = struct.unpack_from(endian + 'I', raw, pos)
+            label = raw[pos + 4:pos + 4 + max(length - 1, 0)]
+            pos = _align(pos + 4 + length, 4) + 8  # size, stride
+            if index == 0:
+                first = label
+        if first is None or first.split(b',')[0] != b't':
+            return None
+        pos = _align(pos, 4) + 4  # data_offset
+        (count,) = struct.unpack_from(endian + 'I', raw, pos)
+        if count < 1:
+            return None
+        (value,) = struct.unpack_from(endian + 'd', raw, _align(pos + 4, 8))
+    except struct.error:
+        return None
+    if not math.isfinite(value) or value < 0.0:
+        return None
+    return int(round(value * _NS_PER_S))
+
+
+def _stamp_kind(spec: TopicSpec, store: Any) -> str:
+    if spec.type == 'rosgraph_msgs/msg/Clock':
+        return 'clock'
+    fields = store.fielddefs[spec.type][1]
+    if fields and fields[0][0] == 'header' and fields[0][1][1] == 'std_msgs/msg/Header':
+        return 'header'
+    if spec.type == 'std_msgs/msg/Float64MultiArray':
+        return 'array_t'
+    return 'none'
+
+
+def _plain(value: Any) -> Any:
+    """Return a parameter value as plain JSON data (rclpy gives arrays as array.array)."""
+    if isinstance(value, (array, tuple, list)):
+        return [_plain(item) for item in value]
+    if isinstance(value, bytes):
+        return list(value)
+    return value
+
+
+# --- the node ----------------------------------------------------------------------------
+
+class BagRecorder(Node):
+    """Record every contract topic into a new rosbag2 MCAP directory (module docstring).
+
+    Raises
+    ------
+    RecorderError
+        ``bag.path`` missing or existing, bad ``bag.*`` values, or an invalid run
+        configuration; the message is one line naming the parameter.
+    """
+
+    def __init__(self, node_name: str = NODE_NAME, clock: Callable[[], int] = time.time_ns
+                 ) -> None:
+        super().__init__(node_name, automatically_declare_parameters_from_overrides=True)
+        self._receive_time = clock
+        self._contract = load_contract()
+        self.bag_path, chunk_size, compress = self._bag_parameters()
+        self.metadata = self._run_metadata()
+        self._run_info = metadata_json(self.metadata)
+        self._store = typestore()
+
+        self._writer = _Rosbag2Writer(self.bag_path, chunk_size, compress)
+        self._writer.set_custom_data(RUN_INFO_KEY, self._run_info)
+        self._writer.open()
+        self._closed = False
+        self._last_clock: int | None = None
+        self._run_info_written = False
+        self.counts: dict[str, int] = {}
+        self._callback_ns = 0
+        self._callback_max_ns = 0
+        self._started = time.monotonic()
+        self._cpu_started = time.process_time()
+
+        run_info = self._contract.topic('run_info')
+        self._run_info_connection = self._writer.add_connection(
+            run_info.name, run_info.type, typestore=self._store,
+            offered_qos_profiles=offered_qos(run_info))
+        self._run_info_publisher = self.create_publisher(
+            message_class(run_info.type), run_info.name, qos_profile(run_info))
+        self._run_info_publisher.publish(message_class(run_info.type)(data=self._run_info))
+
+        self._subscriptions_by_topic: dict[str, Any] = {}
+        self._pending: dict[str, tuple[TopicSpec, Any, str]] = {}
+        for spec in self._contract.topics.values():
+            if spec.publisher == NODE_NAME:
+                continue
+            connection = self._writer.add_connection(
+                spec.name, spec.type, typestore=self._store,
+                offered_qos_profiles=offered_qos(spec))
+            self.counts[spec.name] = 0
+            self._pending[spec.name] = (spec, connection, _stamp_kind(spec, self._store))
+        # /auv/odom is subscribed last, once the writers of the other topics are matched
+        # (wait_for_publishers): a plant that waits for the recorder's odom subscription
+        # (sim.wait_for_odom_subscribers) then loses no message of the run to discovery.
+        self._odom = self._contract.topic('odom').name
+        for name in list(self._pending):
+            if name != self._odom:
+                self._subscribe_pending(name)
+        self.get_logger().info(
+            f'recording {len(self.counts)} topics into {self.bag_path} (controller '
+            f"{self.metadata['controller']}, seed {self.metadata['seed']})")
+
+    def _subscribe_pending(self, name: str) -> None:
+        spec, connection, kind = self._pending.pop(name)
+        self._subscriptions_by_topic[name] = self._subscribe(spec, connection, kind)
+
+    def expected_publishers(self) -> list[str]:
+        """Return the volatile topics that have a publisher in this run's mode.
+
+        Every recorded topic but /auv/odom and the latched ones, without /clock in
+        ``sim.mode: realtime`` and /auv/disturbance when ``disturbance.enabled`` is false.
+        """
+        config = self.metadata['config']
+        skip = {self._odom}
+        if config.get('sim', {}).get('mode', 'lockstep') == 'realtime':
+            skip.add(self._contract.topic('clock').name)
+        if not config.get('disturbance', {}).get('enabled', True):
+            skip.add(self._contract.topic('disturbance').name)
+        return [name for name in self._subscriptions_by_topic
+                if name not in skip and self._contract.by_name(name).qos['durability']
+                != 'transient_local']
+
+    def missing_publishers(self) -> list[str]:
+        """Return the expected topics whose subscription has no matched publisher yet."""
+        return [name for name in self.expected_publishers()
+                if self._subscriptions_by_topic[name].get_publisher_count() == 0]
+
+    def subscribe_odom(self, missing: Sequence[str] = ()) -> None:
+        """Subscribe to /auv/odom (last); warn about the topics still without publisher."""
+        if missing:
+            self.get_logger().warning(
+                f'no publisher matched after bag.wait_for_publishers = {self.wait_for:g} s on '
+                f'{", ".join(missing)}; subscribing to {self._odom} anyway (their first '
+                'messages may be missing from the bag)')
+        if self._odom in self._pending:
+            self._subscribe_pending(self._odom)
+
+    # parameters
+    def _parameter(self, name: str, default: Any, description: str) -> Any:
+        if not self.has_parameter(name):
+            self.declare_parameter(name, default, ParameterDescriptor(description=description,
+                                                                      read_only=True))
+        return self.get_parameter(name).value
+
+    def _bag_parameters(self) -> tuple[Path, int, bool]:
+        path = self._parameter('bag.path', '', 'rosbag2 directory to create (must not exist)')
+        if not isinstance(path, str) or not path:
+            raise RecorderError(f'bag.path = {path!r}: required, a directory that does not '
+                                'exist yet (e.g. -p bag.path:=runs/graph/bag)')
+        if Path(path).exists():
+            raise RecorderError(f'bag.path = {path!r}: exists already; choose a new path '
+                                '(bags are never overwritten)')
+        chunk_size = self._parameter('bag.chunk_size', DEFAULT_CHUNK_SIZE,
+                                     'MCAP chunk size in bytes (a killed recorder loses at '
+                                     'most one chunk)')
+        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1024:
+            raise RecorderError(f'bag.chunk_size = {chunk_size!r}: an integer >= 1024 (bytes)')
+        compress = self._parameter('bag.compress', False, 'zstd-compress the MCAP chunks')
+        if not isinstance(compress, bool):
+            raise RecorderError(f'bag.compress = {compress!r}: true or false')
+        wait_for = self._parameter('bag.wait_for_publishers', DEFAULT_WAIT_FOR_PUBLISHERS,
+                                   'wall time, s, to wait for the writers of the other topics '
+                                   'before subscribing to /auv/odom (0: do not wait)')
+        if isinstance(wait_for, bool) or not isinstance(wait_for, (int, float)) \
+                or not 0.0 <= wait_for <= 3600.0:
+            raise RecorderError(f'bag.wait_for_publishers = {wait_for!r}: a time in [0, 3600] s')
+        self.wait_for = float(wait_for)
+        return Path(path), chunk_size, compress
+
+    def configuration(self) -> dict:
+        """Return the run configuration tree from this node's parameters (not its own)."""
+        flat = {name: _plain(parameter.value)
+                for name, parameter in self.get_parameters_by_prefix('').items()
+                if name not in RCLPY_PARAMETERS and not name.startswith(OWN_PARAMETER_PREFIXES)
+                and parameter.value is not None}
+        return unflatten(flat)
+
+    def _run_metadata(self) -> dict:
+        from auv_nacfb.core.scenario import Scenario
+        from auv_nacfb.experiment import run_metadata
+        try:
+            scenario = Scenario.from_config(self.configuration())
+        except ConfigError as exc:
+            raise RecorderError(f'{exc} (the recorder needs the run configuration: start it '
+                                'with the same --params-file set as the other nodes)') from None
+        metadata = run_metadata(scenario, scenario.controller_type, status='live')
+        metadata['source'] = 'bag_recorder (ROS 2 node graph)'
+        metadata['recorder'] = {'node': self.get_fully_qualified_name(),
+                                'bag_path': str(self.bag_path)}
+        return metadata
+
+    # recording
+    def _log_time(self, kind: str, raw: bytes) -> int:
+        stamp = None
+        if kind in ('header', 'clock'):
+            stamp = header_stamp_ns(raw)
+            if kind == 'clock' and stamp is not None:
+                self._last_clock = stamp
+        elif kind == 'array_t':
+            stamp = array_t_ns(raw)
+        if stamp is None:
+            stamp = self._last_clock if self._last_clock is not None else self._receive_time()
+        return stamp
+
+    def _subscribe(self, spec: TopicSpec, connection: Any, kind: str) -> Any:
+        """Subscribe to ``spec``; each callback also drains what else is queued on it.
+
+        Taking the queued messages directly (as the executor itself does, ``take_message``
+        on the subscription handle) costs a few microseconds each, against ~100 us for a
+        trip through the executor per message: the recorder keeps up with the lockstep.
+        """
+        write = self._writer.write
+        counts = self.counts
+        topic = spec.name
+        holder: list[Any] = []
+
+        def record(raw: bytes) -> None:
+            if self._closed:
+                return
+            began = time.perf_counter_ns()
+            taken = 0
+            subscription = holder[0]
+            while True:
+                stamp = self._log_time(kind, raw)
+                if not self._run_info_written:
+                    self._write_run_info(stamp)
+                write(connection, stamp, raw)
+                taken += 1
+                if taken >= DRAIN_BATCH:
+                    break
+                with subscription.handle:
+                    taken_message = subscription.handle.take_message(subscription.msg_type, True)
+                if taken_message is None:
+                    break
+                raw = taken_message[0]
+            counts[topic] += taken
+            spent = time.perf_counter_ns() - began
+            self._callback_ns += spent
+            self._callback_max_ns = max(self._callback_max_ns, spent)
+
+        subscription = self.create_subscription(
+            message_class(spec.type), spec.name, record,
+            qos_profile(spec, max(RECORDER_DEPTH, int(spec.qos['depth']))), raw=True)
+        holder.append(subscription)
+        return subscription
+
+    def _write_run_info(self, stamp: int) -> None:
+        raw = self._store.serialize_cdr(self._store.types['std_msgs/msg/String'](
+            data=self._run_info), 'std_msgs/msg/String')
+        self._writer.write(self._run_info_connection, stamp, bytes(raw))
+        self._run_info_written = True
+
+    def total(self) -> int:
+        """Messages recorded so far (run_info not counted)."""
+        return sum(self.counts.values())
+
+    def statistics(self) -> dict:
+        """Message counts and the recorder's cost so far."""
+        recorded = sum(self.counts.values())
+        return {'messages': dict(self.counts), 'messages_total': recorded,
+                'callback_time_s': self._callback_ns / 1e9,
+                'callback_mean_us': self._callback_ns / 1e3 / recorded if recorded else 0.0,
+                'callback_max_us': self._callback_max_ns / 1e3,
+                'cpu_time_s': time.process_time() - self._cpu_started,
+                'wall_time_s': time.monotonic() - self._started}
+
+    def close(self) -> None:
+        """Finish the bag: the open chunk, the MCAP summary and ``metadata.yaml``."""
+        if self._closed:
+            return
+        self._closed = True
+        if not self._run_info_written:
+            self._write_run_info(self._last_clock if self._last_clock is not None
+                                 else self._receive_time())
+        stats = self.statistics()
+        self._writer.set_custom_data(RECORDER_STATS_KEY, json.dumps(stats, sort_keys=True))
+        self._writer.close()
+        self.get_logger().info(
+            f"bag closed: {self.bag_path}, {stats['messages_total']} messages "
+            f"({', '.join(f'{t} {n}' for t, n in stats['messages'].items())}); callbacks "
+            f"{stats['callback_mean_us']:.1f} us mean, {stats['callback_max_us']:.0f} us max; "
+            f"CPU {stats['cpu_time_s']:.2f} s over {stats['wall_time_s']:.1f} s")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the recorder until SIGINT/SIGTERM; return the exit code (0, or 2 on bad params).
+
+    rclpy's own signal handling is off: a signal only asks to stop, then the queued
+    messages are drained (:data:`DRAIN_IDLE`) and the bag closed before rclpy shuts down.
+    """
+    stop: list[int] = []
+
+    def request_stop(signum: int, _frame: object) -> None:
+        stop.append(signum)
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = BagRecorder()
+    except RecorderError as exc:
+        rclpy.logging.get_logger(NODE_NAME).error(str(exc))
+        rclpy.try_shutdown()
+        return EXIT_CONFIG
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + node.wait_for
+        missing = node.missing_publishers()
+        while missing and not stop and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+            missing = node.missing_publishers()
+        # Matching is seen on each side separately: give the writers' side time to match
+        # our readers too.
+        settle = time.monotonic() + (DISCOVERY_SETTLE if node.wait_for > 0.0 else 0.0)
+        while not stop and time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.02)
+        node.subscribe_odom(node.missing_publishers() if missing else [])
+        while not stop:
+            executor.spin_once(timeout_sec=0.1)
+            time.sleep(BATCH_PERIOD)  # let messages queue: one wake-up takes many
+        deadline = time.monotonic() + DRAIN_MAX
+        idle_since = time.monotonic()
+        seen = node.total()
+        while time.monotonic() < deadline and time.monotonic() - idle_since < DRAIN_IDLE:
+            executor.spin_once(timeout_sec=0.05)
+            if node.total() != seen:
+                seen, idle_since = node.total(), time.monotonic()
+    finally:
+        # A second Ctrl-C must not cut the bag's summary short.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        node.close()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return EXIT_OK
+
+
+if __name__ == '__main__':
+    sys.exit(main())

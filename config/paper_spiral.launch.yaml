@@ -1,0 +1,87 @@
+# The paper's spiral scenario (section V) through the ROS 2 node graph (docs/ros_graph.md).
+#
+#   .venv/bin/auv-nacfb launch config/paper_spiral.launch.yaml [bag_path:=DIR] [controller_type:=smc]
+#   ros2 launch auv_nacfb paper_spiral.launch.yaml bag_path:=DIR    (a full ROS 2 install)
+#
+# Only standard ROS 2 YAML launch keys (launch_yaml + launch_ros Node), so both runners
+# read it. Every node gets the same parameter files, so each sees the whole configuration.
+# Order matters to `auv-nacfb launch`: nodes start in this order and stop in reverse order,
+# so the recorder starts first and stops last. plant_sim ends the run: it exits 0 at
+# sim.duration and `on_exit: shutdown` then stops the others (both runners).
+launch:
+- arg:
+    name: bag_path
+    default: runs/graph/bag
+    description: rosbag2 directory the recorder creates (must not exist)
+- arg:
+    name: controller_type
+    default: nacfb
+    description: controller.type of the run
+    choice: [{value: nacfb}, {value: smc}, {value: backstepping}]
+
+- node:
+    pkg: auv_nacfb
+    exec: bag_recorder
+    name: bag_recorder
+    output: screen
+    sigterm_timeout: 10.0
+    param:
+    - {from: $(find-pkg-share auv_nacfb)/config/vehicle.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/controllers.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/paper_spiral.yaml}
+    - {name: controller.type, value: $(var controller_type)}
+    - {name: use_sim_time, value: true}
+    - {name: bag.path, value: $(var bag_path)}
+
+- node:
+    pkg: auv_nacfb
+    exec: disturbance_generator
+    name: disturbance_generator
+    output: screen
+    param:
+    - {from: $(find-pkg-share auv_nacfb)/config/vehicle.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/controllers.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/paper_spiral.yaml}
+    - {name: controller.type, value: $(var controller_type)}
+    - {name: use_sim_time, value: true}
+
+- node:
+    pkg: auv_nacfb
+    exec: path_guidance
+    name: path_guidance
+    output: screen
+    param:
+    - {from: $(find-pkg-share auv_nacfb)/config/vehicle.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/controllers.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/paper_spiral.yaml}
+    - {name: controller.type, value: $(var controller_type)}
+    - {name: use_sim_time, value: true}
+
+- node:
+    pkg: auv_nacfb
+    exec: nacfb_controller
+    name: nacfb_controller
+    output: screen
+    param:
+    - {from: $(find-pkg-share auv_nacfb)/config/vehicle.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/controllers.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/paper_spiral.yaml}
+    - {name: controller.type, value: $(var controller_type)}
+    - {name: use_sim_time, value: true}
+
+- node:
+    pkg: auv_nacfb
+    exec: plant_sim
+    name: plant_sim
+    output: screen
+    on_exit: shutdown
+    param:
+    - {from: $(find-pkg-share auv_nacfb)/config/vehicle.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/controllers.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/paper_spiral.yaml}
+    - {name: controller.type, value: $(var controller_type)}
+    # Step 0 waits for the odom subscriptions of guidance, controller, disturbance generator
+    # and recorder (3 without a recorder or with disturbance.enabled: false); the recorder
+    # subscribes to odom last, once it has matched every other writer, so the bag holds
+    # the run from its first step.
+    - {name: sim.wait_for_odom_subscribers, value: 4}

@@ -1,0 +1,369 @@
+"""The bag_recorder node over real DDS: counts, log times, metadata, SIGINT and SIGKILL.
+
+Each test runs the installed ``bag_recorder`` console script in its own ROS domain
+(claimed with test/ros_harness.py's lock files, LOCALHOST discovery), publishes contract
+messages from this process and stops the recorder by PID. Every process started here is
+stopped in a ``finally`` (SIGINT, then SIGKILL), and the Fast DDS shared memory a killed
+recorder leaves is removed.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import rclpy
+import yaml
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMsg
+from rclpy.executors import SingleThreadedExecutor
+from ros_harness import claim_domain
+from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+
+from auv_nacfb.bag.reader import read_run_bag, read_with_mcap
+from auv_nacfb.bag.writer import RUN_INFO_KEY, typestore
+from auv_nacfb.config import config_sha256
+from auv_nacfb.contract import load_contract
+from auv_nacfb.experiment import default_config_files, resolve_config
+from auv_nacfb.launch import clean_fastdds_segments, fastdds_locks_of
+from auv_nacfb.ros.bag_recorder import RECORDER_STATS_KEY, qos_profile
+
+pytestmark = pytest.mark.ros
+
+RECORDER = Path(sys.prefix) / 'bin' / 'bag_recorder'
+STEPS = 60
+DT_NS = 10_000_000
+TELEMETRY = ('t', 'u_c', 'theta_c', 'psi_c')
+
+
+@pytest.fixture
+def domain(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
+    """Claim a ROS domain no other test holds (ros_harness's lock files), LOCALHOST only."""
+    domain_id, lock = claim_domain()
+    try:
+        monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+        monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        yield domain_id
+    finally:
+        lock.close()
+
+
+class Recorder:
+    """A bag_recorder process, with its output in a log file."""
+
+    def __init__(self, bag: Path, log: Path, extra: tuple[str, ...] = ()) -> None:
+        """Start the recorder with the default parameter files and ``-p bag.path:=bag``."""
+        command = [str(RECORDER), '--ros-args', '-r', '__node:=bag_recorder']
+        for name in default_config_files():
+            command += ['--params-file', str(name)]
+        command += ['-p', f'bag.path:={bag}', *extra]
+        self.log_path = log
+        self._log = log.open('wb')
+        self.process = subprocess.Popen(command, stdout=self._log, stderr=subprocess.STDOUT,
+                                        stdin=subprocess.DEVNULL)
+        self.shm_locks: set[str] = set()
+
+    def output(self) -> str:
+        """Return the recorder's output so far."""
+        return self.log_path.read_text(errors='replace')
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> int:
+        """Signal the recorder by PID and wait; SIGKILL if it does not exit in ``timeout``."""
+        if self.process.poll() is None:
+            self.shm_locks |= fastdds_locks_of(self.process.pid)
+            self.process.send_signal(sig)
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.shm_locks |= fastdds_locks_of(self.process.pid)
+                self.process.kill()
+                self.process.wait(10)
+        self._log.close()
+        if self.process.returncode < 0:
+            clean_fastdds_segments(self.shm_locks)
+        return self.process.returncode
+
+
+@pytest.fixture
+def recorders() -> Iterator[list[Recorder]]:
+    """Collect the recorders a test starts; each is stopped (SIGINT, then SIGKILL) afterwards."""
+    started: list[Recorder] = []
+    try:
+        yield started
+    finally:
+        for recorder in started:
+            recorder.stop()
+
+
+class Publisher:
+    """A node in this process publishing every recorded contract topic."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.contract = load_contract()
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('test_publisher', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        types = {'odom': Odometry, 'wrench_cmd': WrenchStamped, 'wrench_applied': WrenchStamped,
+                 'disturbance': WrenchStamped, 'path_error': Float64MultiArray,
+                 'desired_path': PathMsg, 'controller_state': Float64MultiArray,
+                 'clock': Clock}
+        # A deep publisher queue: the test publishes faster than a lockstep graph would.
+        self.publishers = {key: self.node.create_publisher(
+            msg_type, self.contract.topic(key).name,
+            qos_profile(self.contract.topic(key), depth=2000)) for key, msg_type in types.items()}
+        self.run_info: list[str] = []
+        spec = self.contract.topic('run_info')
+        self.node.create_subscription(String, spec.name,
+                                      lambda msg: self.run_info.append(msg.data),
+                                      qos_profile(spec))
+
+    def wait_for_recorder(self, recorder: Recorder, timeout: float = 30.0) -> None:
+        """Spin until run_info arrived and every publisher has matched the recorder."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            assert recorder.process.poll() is None, recorder.output()
+            self.executor.spin_once(timeout_sec=0.05)
+            if self.run_info and all(p.get_subscription_count() >= 1
+                                     for p in self.publishers.values()):
+                return
+        raise AssertionError(f'the recorder did not come up:\n{recorder.output()}')
+
+    def spin(self, seconds: float) -> None:
+        """Spin this node for ``seconds``."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        """Shut this side down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def publisher(domain: int) -> Iterator[Publisher]:
+    """Create the test-side publishers; shut them down afterwards."""
+    pub = Publisher(domain)
+    try:
+        yield pub
+    finally:
+        pub.close()
+
+
+def _stamp(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _array(labels: tuple[str, ...], t: float) -> Float64MultiArray:
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=','.join(labels), size=len(labels),
+                                          stride=len(labels))]
+    msg.data = [t] + [0.1 * i for i in range(1, len(labels))]
+    return msg
+
+
+def _publish_steps(pub: Publisher, steps: int) -> None:
+    """One lockstep-like step per k: clock, odom, disturbance, path_error, commands."""
+    contract = pub.contract
+    desired = PathMsg()
+    desired.header.frame_id = contract.topic('desired_path').frame_id
+    desired.poses = [PoseStamped() for _ in range(5)]
+    pub.publishers['desired_path'].publish(desired)
+    error_labels = contract.topic('path_error').labels
+    for k in range(steps):
+        ns = k * DT_NS
+        t = ns / 1e9
+        pub.publishers['clock'].publish(Clock(clock=_stamp(ns)))
+        odom = Odometry()
+        odom.header.stamp = _stamp(ns)
+        odom.header.frame_id = contract.topic('odom').frame_id
+        odom.child_frame_id = contract.topic('odom').child_frame_id
+        odom.pose.pose.position.x = float(k)
+        odom.pose.pose.orientation.w = 1.0
+        pub.publishers['odom'].publish(odom)
+        for key in ('disturbance', 'wrench_cmd', 'wrench_applied'):
+            wrench = WrenchStamped()
+            wrench.header.stamp = _stamp(ns)
+            wrench.header.frame_id = contract.topic(key).frame_id
+            wrench.wrench.force.x = float(k)
+            pub.publishers[key].publish(wrench)
+        pub.publishers['path_error'].publish(_array(error_labels, t))
+        pub.publishers['controller_state'].publish(_array(TELEMETRY, t))
+        time.sleep(0.001)
+
+
+PER_STEP = ('/clock', '/auv/odom', '/auv/disturbance', '/auv/wrench_cmd',
+            '/auv/wrench_applied', '/auv/path_error', '/auv/controller/state')
+
+
+def test_sigint_closes_a_complete_bag_with_every_message(tmp_path, publisher, recorders):
+    """SIGINT: every message in the bag, log times from the stamps, complete metadata."""
+    bag = tmp_path / 'bag'
+    recorder = Recorder(bag, tmp_path / 'recorder.log')
+    recorders.append(recorder)
+    publisher.wait_for_recorder(recorder)
+    _publish_steps(publisher, STEPS)
+    publisher.spin(1.0)
+    assert recorder.stop(signal.SIGINT) == 0, recorder.output()
+    assert 'bag closed' in recorder.output()
+
+    expected = {topic: STEPS for topic in PER_STEP}
+    expected.update({'/auv/desired_path': 1, '/auv/run_info': 1})
+    assert read_with_mcap(bag) == expected
+
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
+    assert info['message_count'] == sum(expected.values())
+    assert info['relative_file_paths'] == ['bag.mcap']
+    topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    assert {name: t['message_count'] for name, t in topics.items()} == expected
+    for name, entry in topics.items():
+        meta = entry['topic_metadata']
+        spec = load_contract().by_name(name)
+        assert meta['type'] == spec.type and meta['serialization_format'] == 'cdr'
+        assert meta['type_description_hash'].startswith('RIHS01_')
+        qos = meta['offered_qos_profiles'][0]
+        assert qos['durability'] == spec.qos['durability']
+        assert qos['reliability'] == spec.qos['reliability']
+    stats = json.loads(info['custom_data'][RECORDER_STATS_KEY])
+    assert stats['messages_total'] == sum(expected.values()) - 1  # run_info is not received
+
+    # Log times: header stamps, the Clock, data[0] of the arrays; run_info first.
+    with AnyReader([bag], default_typestore=typestore()) as reader:
+        log_times: dict[str, list[int]] = {}
+        run_info = None
+        for connection, timestamp, raw in reader.messages():
+            log_times.setdefault(connection.topic, []).append(timestamp)
+            if connection.topic == '/auv/run_info':
+                run_info = json.loads(reader.deserialize(raw, connection.msgtype).data)
+    steps = [k * DT_NS for k in range(STEPS)]
+    for topic in PER_STEP:
+        assert sorted(log_times[topic]) == steps, topic
+    assert log_times['/auv/run_info'] == [0]
+
+    # The metadata: the same configuration as the in-process run of the same files.
+    config = resolve_config()
+    assert run_info is not None and run_info == json.loads(info['custom_data'][RUN_INFO_KEY])
+    assert run_info['config'] == config
+    assert run_info['config_sha256'] == config_sha256(config)
+    assert run_info['controller'] == config['controller']['type']
+    assert run_info['seed'] == config['sim']['seed']
+    assert run_info['package_version'] and run_info['git_revision']
+    assert run_info['source'].startswith('bag_recorder')
+
+    run = read_run_bag(bag)
+    assert run.log.n == STEPS
+    assert run.log.t[:STEPS].tolist() == pytest.approx([k * 0.01 for k in range(STEPS)])
+    assert run.log.state[:STEPS, 0].tolist() == [float(k) for k in range(STEPS)]
+    assert run.log.telemetry_labels == TELEMETRY[1:]
+
+
+def _wait_until_the_file_settles(path: Path, publisher: Publisher, quiet: float = 0.5,
+                                 timeout: float = 20.0) -> None:
+    """Spin until ``path`` has not grown for ``quiet`` s (the recorder caught up)."""
+    deadline = time.monotonic() + timeout
+    size, since = -1, time.monotonic()
+    while time.monotonic() < deadline:
+        publisher.spin(0.05)
+        now = path.stat().st_size if path.exists() else -1
+        if now != size:
+            size, since = now, time.monotonic()
+        elif time.monotonic() - since >= quiet:
+            return
+
+
+def test_sigkill_leaves_the_completed_chunks_readable(tmp_path, publisher, recorders, capsys):
+    """SIGKILL: no summary, but the completed chunks stream back; shm is cleaned."""
+    bag = tmp_path / 'bag'
+    recorder = Recorder(bag, tmp_path / 'recorder.log')
+    recorders.append(recorder)
+    publisher.wait_for_recorder(recorder)
+    count = 3000
+    odom = publisher.publishers['odom']
+    for k in range(count):
+        msg = Odometry()
+        msg.header.stamp = _stamp(k * DT_NS)
+        odom.publish(msg)
+        if k % 50 == 49:
+            time.sleep(0.01)
+    _wait_until_the_file_settles(bag / 'bag.mcap', publisher)
+    assert recorder.stop(signal.SIGKILL) == -signal.SIGKILL
+    assert not (bag / 'metadata.yaml').exists()
+    # Its Fast DDS shared memory (the names carry no PID; found through /proc/PID/fd) went.
+    assert recorder.shm_locks
+    assert not any((Path('/dev/shm') / name).exists() for name in recorder.shm_locks)
+    recovered = 0
+    with (bag / 'bag.mcap').open('rb') as stream:
+        try:
+            for record in StreamReader(stream, skip_magic=False).records:
+                recovered += isinstance(record, Message)
+        except Exception:  # the torn tail after the last completed chunk
+            pass
+    with capsys.disabled():
+        print(f'\n[bag_recorder SIGKILL] {recovered} of {count + 1} messages '
+              '(odom + run_info) recovered from the completed chunks')
+    # An Odometry is ~750 B: one 64 KiB chunk holds ~85 of them.
+    assert count + 1 - 200 <= recovered <= count + 1, recorder.output()
+
+
+def test_an_existing_bag_path_is_refused_with_exit_code_2(tmp_path, domain, recorders):
+    """bag.path must not exist: one error line, exit 2, nothing written."""
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    recorder = Recorder(bag, tmp_path / 'recorder.log')
+    recorders.append(recorder)
+    assert recorder.process.wait(30) == 2
+    assert f"bag.path = '{bag}': exists already" in recorder.output()
+    assert list(bag.iterdir()) == []
+
+
+def test_a_missing_configuration_is_refused_with_exit_code_2(tmp_path, domain):
+    """Without the run configuration the recorder refuses to start (exit 2)."""
+    bag = tmp_path / 'bag'
+    process = subprocess.run([str(RECORDER), '--ros-args', '-p', f'bag.path:={bag}'],
+                             capture_output=True, text=True, timeout=30)
+    assert process.returncode == 2
+    assert 'required parameter is missing' in process.stderr + process.stdout
+    assert not bag.exists()
+
+
+def test_without_the_other_writers_odom_is_subscribed_after_the_wait(tmp_path, domain,
+                                                                     recorders):
+    """bag.wait_for_publishers bounds the start-up wait; the missing topics are named."""
+    bag = tmp_path / 'bag'
+    recorder = Recorder(bag, tmp_path / 'recorder.log', ('-p', 'bag.wait_for_publishers:=0.5'))
+    recorders.append(recorder)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node('odom_only', context=context)
+        odom = node.create_publisher(Odometry, '/auv/odom',
+                                     qos_profile(load_contract().topic('odom')))
+        deadline = time.monotonic() + 30.0
+        while odom.get_subscription_count() == 0 and time.monotonic() < deadline:
+            assert recorder.process.poll() is None, recorder.output()
+            time.sleep(0.05)
+        assert odom.get_subscription_count() == 1
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert recorder.stop(signal.SIGINT) == 0
+    assert 'no publisher matched after bag.wait_for_publishers = 0.5 s on /auv/wrench_cmd, ' \
+        in recorder.output()
+    assert '/clock; subscribing to /auv/odom anyway' in recorder.output()
+    assert read_with_mcap(bag) == {'/auv/run_info': 1}

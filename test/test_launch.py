@@ -1,0 +1,422 @@
+"""`auv-nacfb launch`: the YAML launch subset, its errors, and the supervisor's shutdowns.
+
+The supervisor tests run the launcher as a subprocess over stand-in nodes (tiny Python
+scripts, no ROS) that write their PID and how they were stopped into the working
+directory; every process is accounted for (and killed by PID in a ``finally``).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from auv_nacfb import cli
+from auv_nacfb.config import find_share_file
+from auv_nacfb.launch import (
+    EXIT_NODE_FAILED,
+    EXIT_OK,
+    EXIT_SIGINT,
+    EXIT_SIGTERM,
+    EXIT_USAGE,
+    LaunchError,
+    NodeSpec,
+    clean_fastdds_segments,
+    format_parameter,
+    parse_launch_file,
+    parse_launch_text,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / 'config' / 'paper_spiral.launch.yaml'
+SHARE = find_share_file('package.xml').parent
+
+
+# --- the demo launch file ----------------------------------------------------------------
+
+def test_the_demo_launch_file_parses_into_the_five_nodes():
+    """The demo file: five nodes, recorder first, plant_sim ends the run, same files."""
+    description = parse_launch_file(DEMO)
+    names = [node.name for node in description.nodes]
+    assert names == ['bag_recorder', 'disturbance_generator', 'path_guidance',
+                     'nacfb_controller', 'plant_sim']
+    assert [n.name for n in description.nodes if n.on_exit_shutdown] == ['plant_sim']
+    assert description.values == {'bag_path': 'runs/graph/bag', 'controller_type': 'nacfb'}
+    files = [str(SHARE / 'config' / name)
+             for name in ('vehicle.yaml', 'controllers.yaml', 'paper_spiral.yaml')]
+    for node in description.nodes:
+        assert node.package == 'auv_nacfb' and node.executable == node.name
+        assert [p[1] for p in node.params if p[0] == 'file'] == files
+        assert ('value', 'controller.type', 'nacfb') in node.params
+    recorder = description.nodes[0]
+    assert ('value', 'bag.path', 'runs/graph/bag') in recorder.params
+    assert recorder.ros_arguments()[:3] == ['--ros-args', '-r', '__node:=bag_recorder']
+
+
+def test_launch_arguments_override_the_defaults():
+    """name:=value replaces an argument default wherever $(var name) is used."""
+    description = parse_launch_file(DEMO, {'controller_type': 'smc', 'bag_path': '/tmp/x'})
+    controller = description.nodes[3]
+    assert ('value', 'controller.type', 'smc') in controller.params
+    assert ('value', 'bag.path', '/tmp/x') in description.nodes[0].params
+
+
+def test_dry_run_prints_each_node_command(capsys):
+    """--dry-run prints the command lines (installed console scripts) and starts nothing."""
+    assert cli.main(['launch', str(DEMO), '--dry-run', 'controller_type:=backstepping']) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 5
+    assert lines[4].startswith(f'{sys.prefix}/bin/plant_sim --ros-args -r __node:=plant_sim '
+                               f'--params-file {SHARE}/config/vehicle.yaml')
+    assert '-p controller.type:=backstepping' in lines[3]
+
+
+def test_show_args_lists_the_arguments(capsys):
+    """--show-args lists the arguments with defaults and choices."""
+    assert cli.main(['launch', '--show-args', str(DEMO)]) == 0
+    out = capsys.readouterr().out
+    assert 'bag_path: ' in out and 'controller_type: ' in out and "'smc'" in out
+
+
+# --- the subset ------------------------------------------------------------------------------
+
+FULL = """
+launch:
+- arg: {name: ns, default: robot, description: a namespace}
+- arg: {name: gain, default: '2.5'}
+- node:
+    pkg: auv_nacfb
+    exec: plant_sim
+    name: plant
+    namespace: /$(var ns)
+    output: screen
+    args: --verbose 'two words'
+    ros_args: --log-level debug
+    on_exit: shutdown
+    sigterm_timeout: 1.5
+    sigkill_timeout: 2
+    param:
+    - {from: $(find-pkg-share auv_nacfb)/config/vehicle.yaml}
+    - {name: sim.gain, value: $(var gain)}
+    - {name: flag, value: true}
+    - {name: ints, value: [1, 2]}
+    - {name: floats, value: [1.0, 0.5]}
+    - {name: word, value: nacfb}
+    remap:
+    - {from: /auv/odom, to: /$(var ns)/odom}
+"""
+
+
+def test_every_supported_key_parses_into_the_expected_node_spec():
+    """Every key of the subset maps to the command line launch_ros would build."""
+    description = parse_launch_text(FULL, 'full.launch.yaml')
+    assert description.nodes == (NodeSpec(
+        package='auv_nacfb', executable='plant_sim', name='plant', namespace='/robot',
+        params=(('file', f'{SHARE}/config/vehicle.yaml'), ('value', 'sim.gain', '2.5'),
+                ('value', 'flag', 'true'), ('value', 'ints', '[1, 2]'),
+                ('value', 'floats', '[1.0, 0.5]'), ('value', 'word', 'nacfb')),
+        remaps=(('/auv/odom', '/robot/odom'),), args=('--verbose', 'two words'),
+        ros_args=('--log-level', 'debug'), on_exit_shutdown=True, sigterm_timeout=1.5,
+        sigkill_timeout=2.0),)
+    assert description.nodes[0].command('/bin/plant_sim') == [
+        '/bin/plant_sim', '--verbose', 'two words', '--ros-args', '-r', '__node:=plant',
+        '-r', '__ns:=/robot', '--params-file', f'{SHARE}/config/vehicle.yaml',
+        '-p', 'sim.gain:=2.5', '-p', 'flag:=true', '-p', 'ints:=[1, 2]',
+        '-p', 'floats:=[1.0, 0.5]', '-p', 'word:=nacfb', '-r', '/auv/odom:=/robot/odom',
+        '--log-level', 'debug']
+
+
+@pytest.mark.parametrize('value, text', [
+    (True, 'true'), (3, '3'), (0.1, '0.1'), (1e-05, '1e-05'), (float('inf'), '.inf'),
+    ('a b', 'a b'), ([1.0, 2.0], '[1.0, 2.0]'), (['a', 'b'], '["a", "b"]')])
+def test_parameter_values_are_written_as_yaml(value, text):
+    """name/value params become -p name:=YAML, typed as rcl reads them."""
+    assert format_parameter(value) == text
+
+
+def _node(extra: str) -> str:
+    return 'launch:\n- node:\n    pkg: auv_nacfb\n    exec: plant_sim\n' + textwrap.indent(
+        textwrap.dedent(extra), '    ')
+
+
+UNSUPPORTED = [
+    ('launch:\n- include: {file: other.launch.yaml}\n', "entry 1 (include): unsupported entry "
+     "kind 'include'"),
+    ('launch:\n- group: {launch: []}\n', "unsupported entry kind 'group'"),
+    ('launch:\n- executable: {cmd: ls}\n', "unsupported entry kind 'executable'"),
+    ('launch:\n- let: {name: a, value: b}\n', "unsupported entry kind 'let'"),
+    ('launch:\n- set_env: {name: A, value: b}\n', "unsupported entry kind 'set_env'"),
+    (_node('respawn: true\n'), "entry 1 (node): unsupported key 'respawn'"),
+    (_node('if: $(var x)\n'), "unsupported key 'if'"),
+    (_node('env: [{name: A, value: b}]\n'), "unsupported key 'env'"),
+    (_node('output: log\n'), "entry 1 (node) 'plant_sim': key 'output': 'log' is not "
+     'supported'),
+    (_node('on_exit: restart\n'), "key 'on_exit': 'restart' is not supported"),
+    (_node('name: $(env USER)\n'), "key 'name': unsupported substitution $(env ...)"),
+    (_node('name: $(anon x)\n'), 'unsupported substitution $(anon ...)'),
+    (_node('name: $(var $(var a))\n'), 'nested substitutions are not supported'),
+    (_node('name: $(var a\n'), 'unterminated substitution'),
+    (_node('name: $(var missing)\n'), '$(var missing): no such launch argument'),
+    (_node('param: [{name: a, param: [{name: b, value: 1}]}]\n'),
+     "key 'param'[0]: nested parameter groups"),
+    (_node('param: [{from: /no/such/file.yaml}]\n'), 'parameter file /no/such/file.yaml does '
+     'not exist'),
+    (_node('param: [{name: a, value: 1, type: int}]\n'), "key 'param'[0]: unsupported key "
+     "'type'"),
+    (_node('remap: [{from: a}]\n'), "key 'remap'[0]: expected {from: A, to: B}"),
+    (_node('sigterm_timeout: soon\n'), "key 'sigterm_timeout': 'soon' is not a time"),
+    ('launch:\n- node: {pkg: auv_nacfb}\n', "entry 1 (node): missing required key 'exec'"),
+    ('nodes: []\n', "top level: expected a mapping with the single key 'launch'"),
+    ('launch:\n- arg: {name: a}\n- node: {pkg: p, exec: e}\n',
+     "entry 1 (arg) 'a': no default: give it on the command line, a:=VALUE"),
+    ('launch:\n- arg: {name: a, default: x, choice: [{value: y}]}\n',
+     "value 'x' is not one of the choices ['y']"),
+    ('launch:\n- arg: {name: a, default: x, required: true}\n', "unsupported key 'required'"),
+    (_node('name: plant\n') + '- node: {pkg: auv_nacfb, exec: other, name: plant}\n',
+     "entry 2 (node) 'plant': a node of this name is declared twice"),
+]
+
+
+@pytest.mark.parametrize('text, message', UNSUPPORTED)
+def test_unsupported_constructs_are_rejected_naming_file_entry_and_key(text, message):
+    """Anything outside the subset is an error naming the file, the entry and the key."""
+    with pytest.raises(LaunchError) as info:
+        parse_launch_text(text, 'bad.launch.yaml')
+    assert str(info.value).startswith('bad.launch.yaml: ')
+    assert message in str(info.value)
+
+
+def test_unknown_command_line_arguments_are_rejected():
+    """A misspelt launch argument is an error, not silently ignored."""
+    with pytest.raises(LaunchError, match='unknown launch argument.*bag_pth'):
+        parse_launch_file(DEMO, {'bag_pth': 'x'})
+
+
+@pytest.mark.parametrize('argv, message', [
+    (['include.launch.yaml'], "unsupported entry kind 'include'"),
+    (['include.launch.yaml', 'x=1'], "launch argument 'x=1': expected name:=value"),
+    (['missing.launch.yaml'], 'cannot read the launch file'),
+])
+def test_the_cli_exits_2_on_a_bad_launch_file(tmp_path, capsys, monkeypatch, argv, message):
+    """`auv-nacfb launch` exits 2 with one error line on a bad file or argument."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / 'include.launch.yaml').write_text('launch:\n- include: {file: x}\n')
+    assert cli.main(['launch', *argv]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err.startswith('auv-nacfb launch: error: ') and message in err
+
+
+def test_a_missing_executable_exits_2(tmp_path, capsys):
+    """An executable that is not installed is reported before anything starts."""
+    path = tmp_path / 'x.launch.yaml'
+    path.write_text('launch:\n- node: {pkg: auv_nacfb, exec: no_such_node}\n')
+    assert cli.main(['launch', str(path)]) == EXIT_USAGE
+    assert "executable 'no_such_node' of package 'auv_nacfb' not found" in \
+        capsys.readouterr().err
+
+
+# --- Fast DDS shared-memory clean-up ------------------------------------------------------
+
+def test_only_unlocked_segments_of_the_given_locks_are_removed(tmp_path):
+    """Shared-memory clean-up: only the given segments, only when nobody holds the lock."""
+    for name in ('fastdds_dead', 'fastdds_dead_el', 'sem.fastdds_dead_mutex',
+                 'fastdds_live', 'fastdds_live_el', 'fastdds_other', 'fastdds_other_el'):
+        (tmp_path / name).write_bytes(b'')
+    held = os.open(tmp_path / 'fastdds_live_el', os.O_RDONLY)
+    fcntl.flock(held, fcntl.LOCK_EX)  # a live process's lock
+    try:
+        removed = clean_fastdds_segments({'fastdds_dead_el', 'fastdds_live_el'}, tmp_path)
+    finally:
+        os.close(held)
+    assert sorted(removed) == ['fastdds_dead', 'fastdds_dead_el', 'sem.fastdds_dead_mutex']
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        'fastdds_live', 'fastdds_live_el', 'fastdds_other', 'fastdds_other_el']
+
+
+# --- supervision with stand-in nodes ----------------------------------------------------------
+
+STAND_IN = """\
+import json, os, signal, sys, time
+kind = os.path.basename(sys.argv[0])
+name = next(a.split(':=', 1)[1] for a in sys.argv if a.startswith('__node:='))
+def note(event):
+    with open('events.log', 'a') as f:
+        f.write(f'{name} {event}\\n')
+def on_signal(signum, frame):
+    note(signal.Signals(signum).name)
+    if kind == 'sleeper' or (kind == 'termable' and signum == signal.SIGTERM):
+        print(f'{name} stopping', flush=True)
+        sys.exit(0)
+for s in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(s, on_signal)
+with open(f'{name}.argv', 'w') as f:
+    json.dump(sys.argv, f)
+with open(f'{name}.pid', 'w') as f:
+    f.write(str(os.getpid()))
+print(f'{name} ready', flush=True)
+start = time.monotonic()
+while True:
+    time.sleep(0.02)
+    if kind == 'crasher' and time.monotonic() - start > 1.0:
+        print(f'{name} crashing', flush=True)
+        sys.exit(1)
+    if kind == 'finisher' and time.monotonic() - start > 1.0:
+        note('finished')
+        sys.exit(0)
+"""
+LAUNCHER = ('import sys; from auv_nacfb.launch import main; '
+            'sys.exit(main(sys.argv[2:], exec_dirs=[sys.argv[1]]))')
+
+
+class Launch:
+    """A launcher subprocess over stand-in nodes in ``directory``."""
+
+    def __init__(self, directory: Path, nodes: list[tuple[str, str, str]]) -> None:
+        self.dir = directory
+        bin_dir = directory / 'bin'
+        bin_dir.mkdir()
+        for kind in ('sleeper', 'crasher', 'finisher', 'stubborn', 'termable'):
+            script = bin_dir / kind
+            script.write_text(f'#!{sys.executable}\n{STAND_IN}')
+            script.chmod(0o755)
+        entries = ''.join(f'- node: {{pkg: auv_nacfb, exec: {kind}, name: {name}{extra}}}\n'
+                          for name, kind, extra in nodes)
+        (directory / 'test.launch.yaml').write_text('launch:\n' + entries)
+        self.names = [name for name, _, _ in nodes]
+        self.process = subprocess.Popen(
+            [sys.executable, '-c', LAUNCHER, str(bin_dir), 'test.launch.yaml'], cwd=directory,
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.output = ''
+
+    def pids(self, timeout: float = 20.0) -> dict[str, int]:
+        """Wait until every stand-in wrote its PID; return them by node name."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            files = [self.dir / f'{name}.pid' for name in self.names]
+            if all(f.exists() and f.read_text() for f in files):
+                return {name: int(f.read_text()) for name, f in zip(self.names, files,
+                                                                    strict=True)}
+            assert self.process.poll() is None, self.process.stdout.read()
+            time.sleep(0.05)
+        raise AssertionError('the stand-in nodes did not start')
+
+    def wait(self, timeout: float = 30.0) -> int:
+        """Wait for the launcher to exit; keep its output; return its exit code."""
+        self.output, _ = self.process.communicate(timeout=timeout)
+        return self.process.returncode
+
+    def events(self) -> list[str]:
+        """Return the stand-ins' log: '<name> <SIGNAL>' or '<name> finished', in order."""
+        log = self.dir / 'events.log'
+        return log.read_text().splitlines() if log.exists() else []
+
+    def kill_everything(self) -> None:
+        """By PID: the launcher, then any stand-in still alive (checked by its cmdline)."""
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.communicate(timeout=10)
+        for name in self.names:
+            pid_file = self.dir / f'{name}.pid'
+            if pid_file.exists() and pid_file.read_text() and _alive(int(pid_file.read_text())):
+                cmdline = Path(f'/proc/{pid_file.read_text()}/cmdline').read_bytes()
+                if str(self.dir).encode() in cmdline:
+                    os.kill(int(pid_file.read_text()), signal.SIGKILL)
+
+
+def _alive(pid: int) -> bool:
+    """Tell whether ``pid`` is a live process (a zombie counts as gone)."""
+    try:
+        status = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return False
+    return 'State:\tZ' not in status
+
+
+@pytest.fixture
+def launch(tmp_path) -> Iterator:
+    """Start launcher subprocesses; kill whatever is left, by PID, afterwards."""
+    started: list[Launch] = []
+
+    def start(nodes: list[tuple[str, str, str]]) -> Launch:
+        started.append(Launch(tmp_path, nodes))
+        return started[-1]
+
+    try:
+        yield start
+    finally:
+        for item in started:
+            item.kill_everything()
+
+
+@pytest.mark.parametrize('sig, code', [(signal.SIGINT, EXIT_SIGINT),
+                                       (signal.SIGTERM, EXIT_SIGTERM)])
+def test_a_signal_stops_every_node_in_reverse_order_and_exits_128_plus_it(launch, sig, code):
+    """SIGINT/SIGTERM to the launcher: every node gets SIGINT, last first; 130/143."""
+    run = launch([('first', 'sleeper', ''), ('second', 'sleeper', ''),
+                  ('third', 'sleeper', '')])
+    pids = run.pids()
+    run.process.send_signal(sig)
+    assert run.wait() == code, run.output
+    assert not any(_alive(pid) for pid in pids.values())
+    assert run.events() == ['third SIGINT', 'second SIGINT', 'first SIGINT']
+    assert '[first] first ready' in run.output and '[third] third stopping' in run.output
+    assert f'[launch] got {sig.name}: stopping the nodes' in run.output
+    argv = json.loads((run.dir / 'second.argv').read_text())
+    assert argv[1:] == ['--ros-args', '-r', '__node:=second']
+
+
+def test_a_node_dying_with_code_1_stops_the_others_and_exits_1(launch):
+    """A node exiting 1 ends the launch: the others are stopped, exit 1 names it."""
+    run = launch([('recorder', 'sleeper', ''), ('controller', 'crasher', ''),
+                  ('plant', 'sleeper', ', on_exit: shutdown')])
+    pids = run.pids()
+    assert run.wait() == EXIT_NODE_FAILED, run.output
+    assert not any(_alive(pid) for pid in pids.values())
+    assert "[launch] node 'controller' died (exit code 1); stopping the other nodes" \
+        in run.output
+    assert run.events() == ['plant SIGINT', 'recorder SIGINT']
+
+
+def test_a_node_without_on_exit_ending_normally_is_a_failure(launch):
+    """Only an on_exit: shutdown node may end the launch normally."""
+    run = launch([('recorder', 'sleeper', ''), ('early', 'finisher', '')])
+    pids = run.pids()
+    assert run.wait() == EXIT_NODE_FAILED, run.output
+    assert not any(_alive(pid) for pid in pids.values())
+    assert "node 'early' exited (exit code 0) but is not marked on_exit: shutdown" in run.output
+
+
+def test_the_on_exit_shutdown_node_ending_normally_ends_the_launch_with_0(launch):
+    """The end of the scenario: the on_exit node exits 0, the rest stop cleanly, exit 0."""
+    run = launch([('recorder', 'sleeper', ''), ('guidance', 'sleeper', ''),
+                  ('plant', 'finisher', ', on_exit: shutdown')])
+    pids = run.pids()
+    assert run.wait() == EXIT_OK, run.output
+    assert not any(_alive(pid) for pid in pids.values())
+    assert run.events() == ['plant finished', 'guidance SIGINT', 'recorder SIGINT']
+    assert 'end of the scenario' in run.output
+    assert '[launch] every node stopped cleanly' in run.output
+
+
+def test_a_node_ignoring_sigint_gets_sigterm_then_sigkill_and_the_exit_is_1(launch):
+    """Escalation: SIGINT, grace, SIGTERM, grace, SIGKILL; such a stop is not clean."""
+    timeouts = ', sigterm_timeout: 0.3, sigkill_timeout: 0.3'
+    run = launch([('stuck', 'stubborn', timeouts), ('slow', 'termable', timeouts),
+                  ('plant', 'finisher', ', on_exit: shutdown')])
+    pids = run.pids()
+    assert run.wait() == EXIT_NODE_FAILED, run.output
+    assert not any(_alive(pid) for pid in pids.values())
+    assert run.events() == ['plant finished', 'slow SIGINT', 'slow SIGTERM', 'stuck SIGINT',
+                            'stuck SIGTERM']
+    assert 'stuck did not stop 0.3 s after SIGTERM: SIGKILL' in run.output
+    assert 'not every node stopped cleanly: slow: ignored SIGINT, stopped by SIGTERM (exit ' \
+        'code 0); stuck: ignored SIGINT and SIGTERM, killed by SIGKILL' in run.output
