@@ -40,9 +40,14 @@ def _parser() -> argparse.ArgumentParser:
     sim = sub.add_parser('sim', help='run the closed loop in-process into a run directory')
     _add_run_options(sim)
     sim.add_argument('--out', required=True, type=Path, help='run directory to write')
-    demo = sub.add_parser('demo', help="the paper's spiral scenario into runs/demo")
-    _add_run_options(demo)
-    demo.add_argument('--out', type=Path, default=Path('runs/demo'), help='run directory')
+    demo = sub.add_parser('demo', help="the paper's spiral scenario through the ROS 2 node "
+                          'graph into runs/demo')
+    demo.add_argument('--out', type=Path, default=Path('runs/demo'),
+                      help='run directory (a previous demo there is replaced)')
+    demo.add_argument('--controller', choices=CONTROLLER_TYPES, default='nacfb')
+    demo.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
+    demo.add_argument('--in-process', action='store_true',
+                      help='run the closed loop in-process instead of the node graph')
     sweep = sub.add_parser('sweep', help='Monte Carlo / grid study in-process from a YAML file')
     sweep.add_argument('file', type=Path,
                        help='sweep file, e.g. config/sweeps/paper_comparison.yaml')
@@ -94,6 +99,23 @@ def _run(args: argparse.Namespace, overwrite: bool) -> int:
     return EXIT_OK if summary.status == 'ok' else EXIT_RUN_STOPPED
 
 
+def _demo(args: argparse.Namespace) -> int:
+    if args.in_process:
+        args.config, args.set, args.seed, args.duration = [], [], None, None
+        return _run(args, overwrite=True)
+    from auv_nacfb.experiment import graph_demo
+    try:
+        summary = graph_demo(args.out, args.controller, figures=not args.no_figures)
+    except RuntimeError as exc:
+        print(f'auv-nacfb demo: {exc}', file=sys.stderr)
+        return EXIT_RUN_STOPPED
+    _print_summary(summary)
+    eq = summary.metrics['equivalence']
+    print(f"ROS graph vs in-process run: max position difference "
+          f"{eq['max_position_difference_m']:.3g} m over {eq['rows_compared']} steps")
+    return EXIT_OK if summary.status == 'ok' else EXIT_RUN_STOPPED
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``auv-nacfb``; returns the process exit code."""
     args = _parser().parse_args(argv)
@@ -101,7 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == 'sim':
             return _run(args, args.overwrite)
         if args.command == 'demo':
-            return _run(args, overwrite=True)
+            return _demo(args)
         if args.command == 'launch':
             from auv_nacfb.launch import run as run_launch
             return run_launch(args)

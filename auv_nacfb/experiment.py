@@ -163,3 +163,75 @@ def metrics_document(log, metadata: Mapping, tau_max: Sequence[float],
             'package_version': metadata.get('package_version'),
             'git_revision': metadata.get('git_revision'),
             'kpi': compute_kpis(log, tuple(tau_max), settings)}
+
+
+#: The launch file `auv-nacfb demo` runs (installed to share/auv_nacfb/config).
+DEMO_LAUNCH_FILE = 'config/paper_spiral.launch.yaml'
+
+
+def max_position_difference(a, b) -> float:
+    """Largest |position(a) - position(b)| over the rows both runs have, m."""
+    n = min(a.n, b.n)
+    diff = a.state[:n, :3] - b.state[:n, :3]
+    return float(np.max(np.sqrt(np.sum(diff * diff, axis=1)))) if n else math.nan
+
+
+def graph_demo(out: str | Path, controller: str = 'nacfb', figures: bool = True,
+               stream=None) -> RunSummary:
+    """Run the paper's scenario through the ROS 2 node graph into ``out``.
+
+    ``auv-nacfb launch config/paper_spiral.launch.yaml`` starts plant_sim, path_guidance,
+    nacfb_controller, disturbance_generator and bag_recorder, each its own process, in
+    lockstep simulated time; the bag lands in ``out/bag``. Then, as for ``sim``, metrics.json
+    and the figures are computed from the bag, and the same configuration is run in-process
+    to report how far the two trajectories are apart (``equivalence`` in metrics.json).
+    """
+    import argparse
+    import sys
+
+    from auv_nacfb import launch
+    from auv_nacfb.bag.reader import read_run_bag
+
+    stream = stream or sys.stdout
+    config = resolve_config(overrides=[f'controller.type={controller}'])
+    scenario = Scenario.from_config(config)  # validate before anything starts or is removed
+    out = Path(out)
+    prepare_out_dir(out, overwrite=True)
+    parser = argparse.ArgumentParser()
+    launch.add_arguments(parser)
+    args = parser.parse_args([str(find_share_file(DEMO_LAUNCH_FILE)),
+                              f'bag_path:={out / "bag"}', f'controller_type:={controller}'])
+    wall = {}
+    t0 = time.perf_counter()
+    code = launch.run(args, out=stream)
+    wall['graph'] = time.perf_counter() - t0
+    if code != 0:
+        raise RuntimeError(f'the node graph did not finish cleanly (launch exit code {code}); '
+                           f'see the log above; a partial bag may be in {out / "bag"}')
+    (out / 'config.yaml').write_text(
+        '# Resolved configuration of this run (ROS 2 parameter file).\n'
+        + yaml.safe_dump({'/**': {'ros__parameters': config}}, sort_keys=True))
+    t0 = time.perf_counter()
+    bag = read_run_bag(out / 'bag')
+    metrics = metrics_document(bag.log, bag.metadata, scenario.vehicle.tau_max,
+                               kpi_settings(config))
+    metrics['status'] = 'ok' if bag.log.n == scenario.sim.n_steps else (
+        f'bag holds {bag.log.n} of {scenario.sim.n_steps} steps')
+    wall['read_bag_and_kpis'] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    reference = run(scenario, controller)
+    metrics['equivalence'] = {
+        'reference': 'auv-nacfb sim (in-process) with the same configuration and seed',
+        'max_position_difference_m': max_position_difference(bag.log, reference.log),
+        'rows_compared': min(bag.log.n, reference.log.n)}
+    wall['in_process_reference'] = time.perf_counter() - t0
+    paths: list[Path] = []
+    if figures:
+        from auv_nacfb.plots import make_figures
+        t0 = time.perf_counter()
+        paths = make_figures([(controller.upper(), bag.log)], bag.desired_path,
+                             out / 'figures', vehicle_limits=scenario.vehicle.tau_max)
+        wall['figures'] = time.perf_counter() - t0
+    metrics['wall_time_s'] = {k: round(v, 3) for k, v in wall.items()}
+    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
+    return RunSummary(out, metrics, paths, metrics['status'])

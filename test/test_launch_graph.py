@@ -1,0 +1,101 @@
+"""`auv-nacfb launch` on the real demo graph: SIGINT leaves a complete bag and no process."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from ros_harness import claim_domain, remove_orphaned_shm, shm_files
+from rosbags.highlevel import AnyReader
+
+from auv_nacfb.bag.reader import read_run_bag, read_with_mcap
+
+pytestmark = pytest.mark.ros
+
+REPO = Path(__file__).resolve().parents[1]
+LAUNCH_FILE = REPO / 'config' / 'paper_spiral.launch.yaml'
+
+
+def _children(pid: int) -> set[int]:
+    """PIDs whose parent is ``pid`` (from /proc)."""
+    found = set()
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / 'stat').read_text()
+        except OSError:
+            continue
+        if int(stat.rsplit(')', 1)[1].split()[1]) == pid:
+            found.add(int(entry.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f'/proc/{pid}/stat')
+    return stat.exists() and ') Z' not in stat.read_text()
+
+
+def test_sigint_to_launch_leaves_a_complete_readable_bag_and_no_process(tmp_path):
+    """Ctrl-C in the middle of the demo: exit 130, every node gone, the bag reads back."""
+    domain, lock = claim_domain()
+    shm_before = shm_files()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    bag = tmp_path / 'bag'
+    log = tmp_path / 'launch.log'
+    with log.open('wb') as sink:
+        launcher = subprocess.Popen(
+            [sys.executable, '-m', 'auv_nacfb.cli', 'launch', str(LAUNCH_FILE),
+             f'bag_path:={bag}'], stdout=sink, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, env=env, cwd=REPO)
+    children: set[int] = set()
+    try:
+        deadline = time.monotonic() + 60.0
+        while 'graph connected' not in log.read_text():
+            assert launcher.poll() is None, log.read_text()
+            assert time.monotonic() < deadline, 'the graph never connected:\n' + log.read_text()
+            time.sleep(0.2)
+        time.sleep(3.0)                  # a few hundred steps
+        children = _children(launcher.pid)
+        assert len(children) == 5, log.read_text()
+        launcher.send_signal(signal.SIGINT)
+        code = launcher.wait(60.0)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+            launcher.wait(10.0)
+        for pid in children:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        remove_orphaned_shm(shm_before)
+        lock.close()
+    output = log.read_text()
+    assert code == 130, output
+    assert not [pid for pid in children if _alive(pid)], output
+    for node in ('bag_recorder', 'disturbance_generator', 'path_guidance', 'nacfb_controller',
+                 'plant_sim'):
+        assert re.search(rf'\[launch\] {node} (stopped|exited).*code 0', output), output
+    # the bag is complete: metadata.yaml, readable by rosbags and by mcap alone, counts agree
+    metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in metadata['topics_with_message_count']}
+    assert read_with_mcap(bag) == {k: v for k, v in counts.items() if v}
+    with AnyReader([bag]) as reader:
+        assert sum(1 for _ in reader.messages()) == sum(counts.values())
+    run = read_run_bag(bag)
+    assert run.log.n > 100
+    assert run.metadata['controller'] == 'nacfb'
+    closed = re.search(r'bag closed: .*?/auv/odom (\d+)', output)
+    assert closed and int(closed.group(1)) == counts['/auv/odom'], output
