@@ -45,6 +45,7 @@ setup(
         (f'share/{PACKAGE_NAME}', ['package.xml']),
         *share_files(f'share/{PACKAGE_NAME}/config', 'config/*.yaml'),
         *share_files(f'share/{PACKAGE_NAME}/config/sweeps', 'config/sweeps/*.yaml'),
+        *share_files(f'share/{PACKAGE_NAME}/config/scenarios', 'config/scenarios/*.yaml'),
         *share_files(f'share/{PACKAGE_NAME}/msg_defs', 'msg_defs/*.yaml'),
     ],
     python_requires='>=3.11',
