@@ -140,6 +140,13 @@ def simulate_to_directory(scenario: Scenario, out: str | Path, controller: str |
     bag = read_run_bag(out / 'bag')
     metrics = metrics_document(bag.log, bag.metadata, scenario.vehicle.tau_max, settings)
     wall['read_bag_and_kpis'] = time.perf_counter() - t0
+    paths = _finish_run_dir(out, bag, metrics, controller, scenario, wall, figures)
+    return RunSummary(out, metrics, paths, result.status)
+
+
+def _finish_run_dir(out: Path, bag, metrics: dict, controller: str, scenario: Scenario,
+                    wall: dict, figures: bool) -> list[Path]:
+    """Draw the figures from the bag (optional), then write metrics.json with wall times."""
     paths: list[Path] = []
     if figures:
         from auv_nacfb.plots import make_figures
@@ -148,8 +155,8 @@ def simulate_to_directory(scenario: Scenario, out: str | Path, controller: str |
                              out / 'figures', vehicle_limits=scenario.vehicle.tau_max)
         wall['figures'] = time.perf_counter() - t0
     metrics['wall_time_s'] = {k: round(v, 3) for k, v in wall.items()}
-    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2, sort_keys=False) + '\n')
-    return RunSummary(out, metrics, paths, result.status)
+    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
+    return paths
 
 
 def metrics_document(log, metadata: Mapping, tau_max: Sequence[float],
@@ -225,13 +232,5 @@ def graph_demo(out: str | Path, controller: str = 'nacfb', figures: bool = True,
         'max_position_difference_m': max_position_difference(bag.log, reference.log),
         'rows_compared': min(bag.log.n, reference.log.n)}
     wall['in_process_reference'] = time.perf_counter() - t0
-    paths: list[Path] = []
-    if figures:
-        from auv_nacfb.plots import make_figures
-        t0 = time.perf_counter()
-        paths = make_figures([(controller.upper(), bag.log)], bag.desired_path,
-                             out / 'figures', vehicle_limits=scenario.vehicle.tau_max)
-        wall['figures'] = time.perf_counter() - t0
-    metrics['wall_time_s'] = {k: round(v, 3) for k, v in wall.items()}
-    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
+    paths = _finish_run_dir(out, bag, metrics, controller, scenario, wall, figures)
     return RunSummary(out, metrics, paths, metrics['status'])

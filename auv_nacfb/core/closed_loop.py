@@ -34,6 +34,20 @@ class RunResult:
     status: str
 
 
+def stop_reason(x: list[float], t: float, max_abs_pitch: float) -> str | None:
+    """Why a run must stop at state ``x`` (time t, s), or None while it may go on.
+
+    The plant guards the 1/cos(theta) singularity of eq (3) and non-finite states; the
+    in-process loop and the plant_sim node stop with this message.
+    """
+    if not all(map(math.isfinite, x)):
+        return f'state became non-finite at t = {t:.3f} s'
+    if abs(x[3]) >= max_abs_pitch:
+        return (f'pitch {x[3]:.3f} rad reached sim.max_abs_pitch = {max_abs_pitch:.3f} rad at '
+                f't = {t:.3f} s (psi_dot = r/cos(theta) is singular at 90 deg); run stopped')
+    return None
+
+
 def initial_path_parameter(scenario: Scenario) -> float:
     """Where P starts: the configured parameter, or the path point nearest the vehicle."""
     start = scenario.guidance.initial_parameter
@@ -80,13 +94,9 @@ def run(scenario: Scenario, controller_name: str | None = None) -> RunResult:
         x = rk4_step(derivatives, t, x, dt, applied, d_seq[k], vehicle)
         xl = x.tolist()
         varpi = advance_parameter(path, varpi, u_r, dt)
-        if not all(map(math.isfinite, xl)):
-            status = f'state became non-finite at t = {t + dt:.3f} s'
-            break
-        if abs(xl[3]) >= sim.max_abs_pitch:
-            status = (f'pitch {xl[3]:.3f} rad reached sim.max_abs_pitch = '
-                      f'{sim.max_abs_pitch:.3f} rad at t = {t + dt:.3f} s (psi_dot = r/cos(theta) '
-                      'is singular at 90 deg); run stopped')
+        reason = stop_reason(xl, t + dt, sim.max_abs_pitch)
+        if reason is not None:
+            status = reason
             break
     log.disturbance[:log.n] = d_seq[:log.n]
     return RunResult(log.trimmed() if log.n < n else log, status)

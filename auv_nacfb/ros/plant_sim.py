@@ -23,7 +23,6 @@ the graph did not connect in time.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -32,6 +31,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 
+from auv_nacfb.core.closed_loop import stop_reason
 from auv_nacfb.core.integrate import rk4_step
 from auv_nacfb.core.scenario import Scenario
 from auv_nacfb.core.vehicle import derivatives, saturate
@@ -233,13 +233,7 @@ class PlantSim(Node):
         xl = x.tolist()
         self.k += 1
         self.state = x
-        status = None
-        if not all(map(math.isfinite, xl)):
-            status = f'state became non-finite at t = {t + sim.dt:.3f} s'
-        elif abs(xl[3]) >= sim.max_abs_pitch:
-            status = (f'pitch {xl[3]:.3f} rad reached sim.max_abs_pitch = '
-                      f'{sim.max_abs_pitch:.3f} rad at t = {t + sim.dt:.3f} s (psi_dot = '
-                      'r/cos(theta) is singular at 90 deg); run stopped')
+        status = stop_reason(xl, t + sim.dt, sim.max_abs_pitch)
         if status is not None:
             self.get_logger().error(status)
             self.finish(params.EXIT_PITCH_GUARD, 'stopped')
