@@ -38,6 +38,9 @@ from auv_nacfb.core.vehicle import derivatives, saturate
 from auv_nacfb.ros import conversions as conv
 from auv_nacfb.ros import params
 
+#: Progress lines the plant logs over a run (one every tenth of the scenario).
+PROGRESS_LINES = 10
+
 #: Node-only parameters the plant reads (defaults in ros/params.py when the files omit them).
 NODE_PARAMETERS = ('sim.mode', 'sim.step_timeout', 'sim.startup_timeout',
                    'sim.wait_for_odom_subscribers')
@@ -233,6 +236,10 @@ class PlantSim(Node):
         xl = x.tolist()
         self.k += 1
         self.state = x
+        if self.k % max(1, sim.n_steps // PROGRESS_LINES) == 0:   # a progress line, 10 a run
+            wall = time.monotonic() - self.run_started
+            self.get_logger().info(f't = {self.k * sim.dt:.1f} of {sim.duration:g} s '
+                                   f'({self.k / max(wall, 1e-9):.0f} steps/s)')
         status = stop_reason(xl, t + sim.dt, sim.max_abs_pitch)
         if status is not None:
             self.get_logger().error(status)
