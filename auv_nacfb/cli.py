@@ -57,8 +57,9 @@ def _parser() -> argparse.ArgumentParser:
     add_launch_arguments(sub.add_parser(
         'launch', help='run a ROS 2 YAML launch file (subset; see auv_nacfb/launch.py)'))
     from auv_nacfb.bag import recover, tools
+    from auv_nacfb.ros import replay
     for add in (tools.add_info_parser, tools.add_plot_parser, tools.add_compare_parser,
-                tools.add_export_parser, recover.add_bag_parser):
+                tools.add_export_parser, recover.add_bag_parser, replay.add_replay_parser):
         add(sub)
     return parser
 

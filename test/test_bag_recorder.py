@@ -212,9 +212,12 @@ PER_STEP = ('/clock', '/auv/odom', '/auv/disturbance', '/auv/wrench_cmd',
 
 
 def test_sigint_closes_a_complete_bag_with_every_message(tmp_path, publisher, recorders):
-    """SIGINT: every message in the bag, log times from the stamps, complete metadata."""
+    """SIGINT: every message in the bag, log times from the stamps, complete metadata.
+
+    Without the viewer topics (``bag.viewer:=false``): the bag holds what was received.
+    """
     bag = tmp_path / 'bag'
-    recorder = Recorder(bag, tmp_path / 'recorder.log')
+    recorder = Recorder(bag, tmp_path / 'recorder.log', ('-p', 'bag.viewer:=false'))
     recorders.append(recorder)
     publisher.wait_for_recorder(recorder)
     _publish_steps(publisher, STEPS)
@@ -290,7 +293,7 @@ def _wait_until_the_file_settles(path: Path, publisher: Publisher, quiet: float 
 def test_sigkill_leaves_the_completed_chunks_readable(tmp_path, publisher, recorders, capsys):
     """SIGKILL: no summary, but the completed chunks stream back; shm is cleaned."""
     bag = tmp_path / 'bag'
-    recorder = Recorder(bag, tmp_path / 'recorder.log')
+    recorder = Recorder(bag, tmp_path / 'recorder.log', ('-p', 'bag.viewer:=false'))
     recorders.append(recorder)
     publisher.wait_for_recorder(recorder)
     count = 3000
@@ -367,3 +370,142 @@ def test_without_the_other_writers_odom_is_subscribed_after_the_wait(tmp_path, d
         in recorder.output()
     assert '/clock; subscribing to /auv/odom anyway' in recorder.output()
     assert read_with_mcap(bag) == {'/auv/run_info': 1}
+
+
+# --- viewer topics ---------------------------------------------------------------------------
+
+VIEWER = ('/tf', '/tf_static', '/auv/markers', '/auv/trail')
+
+
+def _decoded_with_mcap(bag: Path) -> dict[str, list[tuple[int, object]]]:
+    """(log time, message) per topic, decoded by mcap_ros2 from the schemas in the file."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out: dict[str, list[tuple[int, object]]] = {}
+    with (bag / 'bag.mcap').open('rb') as stream:
+        for item in make_reader(stream, decoder_factories=[DecoderFactory()]
+                                ).iter_decoded_messages(log_time_order=True):
+            out.setdefault(item.channel.topic, []).append(
+                (item.message.log_time, item.decoded_message))
+    return out
+
+
+def test_recorded_bag_holds_the_viewer_topics(tmp_path, publisher, recorders):
+    """bag.viewer (default): /tf 50 Hz, markers 10 Hz, trail 1 Hz + last, tf_static once."""
+    from auv_nacfb.core.scenario import Scenario
+
+    bag = tmp_path / 'bag'
+    recorder = Recorder(bag, tmp_path / 'recorder.log')
+    recorders.append(recorder)
+    publisher.wait_for_recorder(recorder)
+    _publish_steps(publisher, STEPS)
+    publisher.spin(1.0)
+    assert recorder.stop(signal.SIGINT) == 0, recorder.output()
+
+    # 60 steps of 10 ms (0 .. 590 ms): tf at 0, 20, ..., 580 ms; markers at 0, 100, ...,
+    # 500 ms; trail at 0 s and at the last odometry (590 ms), with the points of 0 and
+    # 500 ms and the last one.
+    viewer_counts = {'/tf': STEPS // 2, '/tf_static': 1, '/auv/markers': STEPS // 10,
+                     '/auv/trail': 2}
+    expected = {topic: STEPS for topic in PER_STEP}
+    expected.update({'/auv/desired_path': 1, '/auv/run_info': 1, **viewer_counts})
+    assert read_with_mcap(bag) == expected
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    assert {name: t['message_count'] for name, t in topics.items()} == expected
+    for name in VIEWER:
+        spec = load_contract().by_name(name)
+        meta = topics[name]['topic_metadata']
+        assert meta['type'] == spec.type
+        assert meta['offered_qos_profiles'][0]['durability'] == spec.qos['durability']
+    stats = json.loads(info['custom_data'][RECORDER_STATS_KEY])
+    assert stats['viewer_messages'] == viewer_counts
+    assert stats['messages_total'] == sum(expected.values()) - 1 - sum(viewer_counts.values())
+    assert 'viewer topics /tf_static 1, /tf 30, /auv/markers 6, /auv/trail 2' \
+        in recorder.output()
+
+    decoded = _decoded_with_mcap(bag)
+    tf = decoded['/tf']
+    assert [t for t, _ in tf] == [k * DT_NS for k in range(0, STEPS, 2)]
+    for t, msg in tf:
+        (transform,) = msg.transforms
+        assert (transform.header.frame_id, transform.child_frame_id) == (
+            'world_ned', 'base_link_frd')
+        assert transform.transform.translation.x == t // DT_NS   # odom x = k
+        assert transform.transform.rotation.w == 1.0
+        assert (transform.header.stamp.sec * 10**9 + transform.header.stamp.nanosec) == t
+    ((t, static),) = decoded['/tf_static']
+    assert t == 0 and static.transforms[0].header.frame_id == 'world_enu'
+    assert static.transforms[0].child_frame_id == 'world_ned'
+    target = Scenario.from_config(resolve_config()).path.sample(
+        [_array(load_contract().topic('path_error').labels, 0.0).data[-1]])[0]
+    markers = decoded['/auv/markers']
+    assert [t for t, _ in markers] == [k * DT_NS for k in range(0, STEPS, 10)]
+    for t, msg in markers:
+        vehicle, sphere = msg.markers
+        assert (vehicle.ns, sphere.ns) == ('vehicle', 'virtual_target')
+        assert vehicle.pose.position.x == t // DT_NS
+        p = sphere.pose.position
+        assert (p.x, p.y, p.z) == tuple(target)
+    trail = decoded['/auv/trail']
+    assert [t for t, _ in trail] == [0, (STEPS - 1) * DT_NS]
+    assert [p.pose.position.x for p in trail[-1][1].poses] == [0.0, 50.0, STEPS - 1.0]
+
+    run = read_run_bag(bag)      # the reader ignores the viewer topics
+    assert run.log.n == STEPS
+    assert run.log.state[:STEPS, 0].tolist() == [float(k) for k in range(STEPS)]
+    assert set(run.topic_counts) >= set(VIEWER)
+
+
+@pytest.mark.parametrize('path_error_first', [False, True])
+def test_live_viewer_topics_equal_the_writers(tmp_path, path_error_first):
+    """Fed an in-process bag's odometry and path errors, the live viewer writes its bytes.
+
+    /tf, /tf_static and /auv/trail byte for byte, the markers' vehicle too and the sphere
+    (P from path_parameter, the writer's from eq (6)) to 1e-9 m, at the same log times;
+    also when a path error is taken before its odometry (another subscription).
+    """
+    from auv_nacfb.bag.writer import VIEWER_TOPICS
+    from auv_nacfb.core.scenario import Scenario
+    from auv_nacfb.experiment import simulate_to_directory
+    from auv_nacfb.ros.bag_recorder import LiveViewerTopics, array_t_ns, header_stamp_ns
+
+    scenario = Scenario.from_config(resolve_config(overrides=['sim.duration=3.0']))
+    simulate_to_directory(scenario, tmp_path / 'run', figures=False)
+    contract = load_contract()
+    live = LiveViewerTopics({k: contract.topic(k) for k in (*VIEWER_TOPICS, 'path_error')},
+                            scenario.path)
+    written: dict[str, list[tuple[int, bytes]]] = {}
+    with AnyReader([tmp_path / 'run' / 'bag'], default_typestore=typestore()) as reader:
+        for connection, timestamp, raw in reader.messages():
+            written.setdefault(connection.topic, []).append((timestamp, raw))
+        odom, errors = written['/auv/odom'], written['/auv/path_error']
+        built = []
+        for (_, odom_raw), (_, error_raw) in zip(odom, errors, strict=True):
+            feeds = [('odom', odom_raw), ('path_error', error_raw)]
+            for kind, raw in reversed(feeds) if path_error_first else feeds:
+                if kind == 'odom':
+                    built += live.odometry(header_stamp_ns(raw), raw)
+                    built += live.odometry(header_stamp_ns(raw), raw)   # a repeat: nothing
+                elif live.wants_path_error(array_t_ns(raw)):
+                    built += live.path_error(array_t_ns(raw), raw)
+        built += live.finish()
+        live_topics: dict[str, list[tuple[int, bytes]]] = {}
+        for key, timestamp, raw in built:
+            live_topics.setdefault(contract.topic(key).name, []).append((timestamp, raw))
+        assert set(live_topics) == set(VIEWER)
+        for name in ('/tf', '/tf_static', '/auv/trail'):
+            assert live_topics[name] == written[name], name
+        assert [t for t, _ in live_topics['/auv/markers']] == [
+            t for t, _ in written['/auv/markers']]
+        msgtype = contract.topic('markers').type
+        for (_, ours_raw), (_, theirs_raw) in zip(live_topics['/auv/markers'],
+                                                  written['/auv/markers'], strict=True):
+            assert len(ours_raw) == len(theirs_raw)
+            ours = reader.deserialize(ours_raw, msgtype)
+            theirs = reader.deserialize(theirs_raw, msgtype)
+            assert ours.markers[0].pose == theirs.markers[0].pose
+            assert ours.markers[0].header == theirs.markers[0].header
+            p, q = ours.markers[1].pose.position, theirs.markers[1].pose.position
+            assert abs(p.x - q.x) + abs(p.y - q.y) + abs(p.z - q.z) < 1e-9

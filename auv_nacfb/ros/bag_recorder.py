@@ -32,9 +32,21 @@ writer of :mod:`auv_nacfb.bag.writer` (a killed recorder loses at most the open 
   odom subscribers (``sim.wait_for_odom_subscribers``) then starts step 0 only when no
   message of the run can be lost to discovery.
 
+* Viewer topics (``bag.viewer``, default true): besides the topics as received, the bag
+  gets what :func:`~auv_nacfb.bag.writer.write_run_bag` writes with ``viewer=True``:
+  ``/tf`` (world_ned -> base_link_frd, 50 Hz), ``/tf_static`` (world_enu -> world_ned,
+  at the first odometry), ``/auv/markers`` (vehicle arrow and virtual target sphere,
+  10 Hz) and ``/auv/trail`` (positions every 0.5 s, published every 1 s and at the end).
+  They are built by :class:`LiveViewerTopics` with the writer's packers and decimation
+  (a message when ``stamp // period`` changes) as each odometry is taken, at its stamp;
+  the sphere is P = ``path.sample(path_parameter)`` of the scenario's path, written when
+  the path error of a marker stamp arrives (no markers without ``path_guidance``).
+  Nothing is published on the graph.
+
 Parameters (besides the run configuration): ``bag.path`` (string, required, must not
 exist), ``bag.chunk_size`` (int, bytes, default 65536), ``bag.compress`` (bool, zstd
-chunks, default false), ``bag.wait_for_publishers`` (double, s, default 5.0, 0: no wait).
+chunks, default false), ``bag.wait_for_publishers`` (double, s, default 5.0, 0: no wait),
+``bag.viewer`` (bool, default true: also write the viewer topics).
 """
 
 from __future__ import annotations
@@ -51,6 +63,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import SingleThreadedExecutor
@@ -60,10 +73,18 @@ from rclpy.signals import SignalHandlerOptions
 
 from auv_nacfb.bag.writer import (
     DEFAULT_CHUNK_SIZE,
+    ENU_FROM_NED_QUATERNION,
+    MARKER_PERIOD_NS,
     RUN_INFO_KEY,
+    TF_PERIOD_NS,
+    TRAIL_PERIOD_NS,
+    TRAIL_POINT_PERIOD_NS,
+    VIEWER_TOPICS,
     _Rosbag2Writer,
+    _ViewerTopics,
     metadata_json,
     offered_qos,
+    tf_message_layout,
     typestore,
 )
 from auv_nacfb.config import unflatten
@@ -148,8 +169,8 @@ def _align(pos: int, size: int) -> int:
     return pos + (-(pos - 4) % size)  # CDR alignment counts from the end of the 4-byte header
 
 
-def array_t_ns(raw: bytes) -> int | None:
-    """``round(data[0] * 1e9)`` of a Float64MultiArray whose dim[0] label starts with 't'."""
+def _array_parts(raw: bytes) -> tuple[str, bytes, int, int] | None:
+    """(endian, dim[0] label, data position, data count) of a Float64MultiArray's bytes."""
     endian = _endian(raw)
     if endian is None:
         return None
@@ -163,18 +184,184 @@ def array_t_ns(raw: bytes) -> int | None:
             pos = _align(pos + 4 + length, 4) + 8  # size, stride
             if index == 0:
                 first = label
-        if first is None or first.split(b',')[0] != b't':
+        if first is None:
             return None
         pos = _align(pos, 4) + 4  # data_offset
         (count,) = struct.unpack_from(endian + 'I', raw, pos)
-        if count < 1:
-            return None
-        (value,) = struct.unpack_from(endian + 'd', raw, _align(pos + 4, 8))
     except struct.error:
         return None
+    data = _align(pos + 4, 8)
+    if len(raw) < data + 8 * count:
+        return None
+    return endian, first, data, count
+
+
+def array_t_ns(raw: bytes) -> int | None:
+    """``round(data[0] * 1e9)`` of a Float64MultiArray whose dim[0] label starts with 't'."""
+    parts = _array_parts(raw)
+    if parts is None:
+        return None
+    endian, label, data, count = parts
+    if label.split(b',')[0] != b't' or count < 1:
+        return None
+    (value,) = struct.unpack_from(endian + 'd', raw, data)
     if not math.isfinite(value) or value < 0.0:
         return None
     return int(round(value * _NS_PER_S))
+
+
+def array_value(raw: bytes, labels: Sequence[str], name: str) -> float | None:
+    """``data[labels.index(name)]`` of a Float64MultiArray labelled exactly ``labels``."""
+    parts = _array_parts(raw)
+    if parts is None:
+        return None
+    endian, label, data, count = parts
+    if label != ','.join(labels).encode() or count != len(labels):
+        return None
+    (value,) = struct.unpack_from(endian + 'd', raw, data + 8 * labels.index(name))
+    return value if math.isfinite(value) else None
+
+
+def odometry_pose(raw: bytes) -> tuple[float, ...] | None:
+    """``(x, y, z, qx, qy, qz, qw)`` of a nav_msgs/Odometry's bytes (any frame ids)."""
+    endian = _endian(raw)
+    if endian is None:
+        return None
+    try:
+        pos = 12                                            # encapsulation, stamp
+        for _ in range(2):                                  # frame_id, child_frame_id
+            pos = _align(pos, 4)
+            (length,) = struct.unpack_from(endian + 'I', raw, pos)
+            pos += 4 + length
+        pose = struct.unpack_from(endian + '7d', raw, _align(pos, 8))
+    except struct.error:
+        return None
+    return pose if all(math.isfinite(value) for value in pose) else None
+
+
+class LiveViewerTopics(_ViewerTopics):
+    """The viewer topics of :func:`~auv_nacfb.bag.writer.write_run_bag`, built live.
+
+    The writer's layouts (``/tf``, ``/auv/markers``, ``/auv/trail``; ``/tf_static``
+    with :func:`~auv_nacfb.bag.writer.tf_message_layout`), periods and decimation rule
+    (a message at the first stamp of each ``stamp // period``), fed one odometry at a
+    time instead of a block of rows. Each method returns ``(contract key, log time,
+    CDR bytes)`` to write now. Odometries not newer than the last one (a plant's repeat)
+    add nothing. The sphere of ``/auv/markers`` is P = ``path.sample(path_parameter)``:
+    a marker stamp waits for its path error (at most :data:`MARKER_BACKLOG` of them; path
+    errors come in stamp order, so one older than the newest seen is dropped).
+
+    Parameters
+    ----------
+    specs : dict
+        Contract key -> TopicSpec of the viewer topics and ``path_error``.
+    path : auv_nacfb.core.paths.Path
+        The scenario's path (P of the markers).
+    """
+
+    MARKER_BACKLOG = 64
+
+    def __init__(self, specs: dict[str, TopicSpec], path: Any) -> None:
+        super().__init__(specs)
+        static = specs['tf_static']
+        self._static = tf_message_layout(static.frame_id, static.child_frame_id)
+        self._labels = specs['path_error'].labels
+        self._path = path
+        self._last_ns = -1
+        self._waiting: dict[int, tuple[float, ...]] = {}   # marker stamp -> vehicle pose
+        self._early: dict[int, float] = {}                  # stamp -> path parameter
+
+    def _due(self, stream: str, ns: int, period: int) -> bool:
+        bucket = ns // period
+        if bucket == self._bucket[stream]:
+            return False
+        self._bucket[stream] = bucket
+        return True
+
+    @staticmethod
+    def _stamp(ns: int) -> tuple[np.ndarray, np.ndarray]:
+        sec, nanosec = divmod(ns, _NS_PER_S)
+        return np.array([sec]), np.array([nanosec])
+
+    def _markers_message(self, ns: int, pose: tuple[float, ...], varpi: float) -> bytes:
+        sec, nanosec = self._stamp(ns)
+        target = np.zeros((1, 7))
+        target[0, :3] = self._path.sample(np.array([varpi]))[0]
+        target[0, 6] = 1.0
+        return self._markers.pack(
+            vehicle_sec=sec, vehicle_nanosec=nanosec, vehicle_pose=np.array([pose]),
+            virtual_target_sec=sec, virtual_target_nanosec=nanosec,
+            virtual_target_pose=target)[0].tobytes()
+
+    def odometry(self, ns: int, raw: bytes) -> list[tuple[str, int, bytes]]:
+        """Return the viewer messages due at the odometry ``raw`` stamped ``ns``."""
+        if ns <= self._last_ns:
+            return []
+        pose = odometry_pose(raw)
+        if pose is None:
+            return []
+        out: list[tuple[str, int, bytes]] = []
+        sec, nanosec = self._stamp(ns)
+        row = np.array([pose])
+        if self._last_ns < 0:
+            out.append(('tf_static', ns, self._static.pack(
+                sec=sec, nanosec=nanosec, translation=np.zeros((1, 3)),
+                rotation=np.array([ENU_FROM_NED_QUATERNION]))[0].tobytes()))
+        self._last_ns = ns
+        if self._due('tf', ns, TF_PERIOD_NS):
+            out.append(('tf', ns, self._tf.pack(sec=sec, nanosec=nanosec,
+                                                translation=row[:, :3],
+                                                rotation=row[:, 3:])[0].tobytes()))
+        if self._early:
+            self._early = {stamp: varpi for stamp, varpi in self._early.items() if stamp >= ns}
+        if self._due('markers', ns, MARKER_PERIOD_NS):
+            if ns in self._early:
+                out.append(('markers', ns,
+                            self._markers_message(ns, pose, self._early.pop(ns))))
+            else:
+                self._waiting[ns] = pose
+                while len(self._waiting) > self.MARKER_BACKLOG:
+                    del self._waiting[min(self._waiting)]
+        if self._due('trail_point', ns, TRAIL_POINT_PERIOD_NS):
+            self._trail_elements += self._trail.elements(self._trail_count, sec, nanosec, row)
+            self._trail_count += 1
+            self._trail_last_row_stamp = ns
+        if self._due('trail', ns, TRAIL_PERIOD_NS):
+            out.append(('trail', ns, self._trail.message(ns, self._trail_count,
+                                                         self._trail_elements)))
+            self._trail_published_at = ns
+        self._last_row = (ns, row[0])
+        return out
+
+    def wants_path_error(self, ns: int) -> bool:
+        """Return True if the path error stamped ``ns`` completes (or may complete) a marker."""
+        return ns in self._waiting or ns > self._last_ns
+
+    def path_error(self, ns: int, raw: bytes) -> list[tuple[str, int, bytes]]:
+        """Return the markers message completed by the path error ``raw`` stamped ``ns``."""
+        for stamp in [stamp for stamp in self._waiting if stamp < ns]:
+            del self._waiting[stamp]      # its path error was lost
+        if not self.wants_path_error(ns):
+            return []
+        varpi = array_value(raw, self._labels, 'path_parameter')
+        if varpi is None:
+            return []
+        pose = self._waiting.pop(ns, None)
+        if pose is not None:
+            return [('markers', ns, self._markers_message(ns, pose, varpi))]
+        if ns > self._last_ns:            # before its odometry (another subscription)
+            self._early[ns] = varpi
+            while len(self._early) > self.MARKER_BACKLOG:
+                del self._early[min(self._early)]
+        return []
+
+    def finish(self) -> list[tuple[str, int, bytes]]:
+        """Return the last trail (with the last odometry's position), unless just published."""
+        if self._last_row is None:
+            return []
+        stamp = self._last_row[0]
+        final = self.final_trail(stamp)
+        return [] if final is None else [('trail', stamp, final)]
 
 
 def _stamp_kind(spec: TopicSpec, store: Any) -> str:
@@ -215,6 +402,10 @@ class BagRecorder(Node):
         self._receive_time = clock
         self._contract = load_contract()
         self.bag_path, chunk_size, compress = self._bag_parameters()
+        self.viewer = self._parameter('bag.viewer', True, 'also write the viewer topics /tf, '
+                                      '/tf_static, /auv/markers, /auv/trail (docs/bags.md)')
+        if not isinstance(self.viewer, bool):
+            raise RecorderError(f'bag.viewer = {self.viewer!r}: true or false')
         self.metadata = self._run_metadata()
         self._run_info = metadata_json(self.metadata)
         self._store = typestore()
@@ -226,6 +417,8 @@ class BagRecorder(Node):
         self._last_clock: int | None = None
         self._run_info_written = False
         self.counts: dict[str, int] = {}
+        self.viewer_counts: dict[str, int] = {}
+        self._viewer_ns = 0
         self._callback_ns = 0
         self._callback_max_ns = 0
         self._started = time.monotonic()
@@ -238,6 +431,18 @@ class BagRecorder(Node):
         self._run_info_publisher = self.create_publisher(
             message_class(run_info.type), run_info.name, qos_profile(run_info))
         self._run_info_publisher.publish(message_class(run_info.type)(data=self._run_info))
+
+        self._viewer_topics: LiveViewerTopics | None = None
+        self._viewer_connections: dict[str, Any] = {}
+        if self.viewer:
+            specs = {key: self._contract.topic(key) for key in (*VIEWER_TOPICS, 'path_error')}
+            self._viewer_topics = LiveViewerTopics(specs, self._scenario.path)
+            for key in VIEWER_TOPICS:
+                spec = specs[key]
+                self._viewer_connections[key] = self._writer.add_connection(
+                    spec.name, spec.type, typestore=self._store,
+                    offered_qos_profiles=offered_qos(spec))
+                self.viewer_counts[spec.name] = 0
 
         self._subscriptions_by_topic: dict[str, Any] = {}
         self._pending: dict[str, tuple[TopicSpec, Any, str]] = {}
@@ -257,7 +462,8 @@ class BagRecorder(Node):
             if name != self._odom:
                 self._subscribe_pending(name)
         self.get_logger().info(
-            f'recording {len(self.counts)} topics into {self.bag_path} (controller '
+            f'recording {len(self.counts)} topics '
+            f"{'and the viewer topics ' if self.viewer else ''}into {self.bag_path} (controller "
             f"{self.metadata['controller']}, seed {self.metadata['seed']})")
 
     def _subscribe_pending(self, name: str) -> None:
@@ -339,7 +545,7 @@ class BagRecorder(Node):
         from auv_nacfb.core.scenario import Scenario
         from auv_nacfb.experiment import run_metadata
         try:
-            scenario = Scenario.from_config(self.configuration())
+            scenario = self._scenario = Scenario.from_config(self.configuration())
         except ConfigError as exc:
             raise RecorderError(f'{exc} (the recorder needs the run configuration: start it '
                                 'with the same --params-file set as the other nodes)') from None
@@ -373,6 +579,7 @@ class BagRecorder(Node):
         counts = self.counts
         topic = spec.name
         holder: list[Any] = []
+        viewer = self._viewer_hook(spec)
 
         def record(raw: bytes) -> None:
             if self._closed:
@@ -385,6 +592,8 @@ class BagRecorder(Node):
                 if not self._run_info_written:
                     self._write_run_info(stamp)
                 write(connection, stamp, raw)
+                if viewer is not None:
+                    viewer(stamp, raw)
                 taken += 1
                 if taken >= DRAIN_BATCH:
                     break
@@ -404,6 +613,29 @@ class BagRecorder(Node):
         holder.append(subscription)
         return subscription
 
+    def _viewer_hook(self, spec: TopicSpec) -> Callable[[int, bytes], None] | None:
+        """Return what to do after writing a message of ``spec`` (odometry, path error)."""
+        topics = self._viewer_topics
+        if topics is None or spec.key not in ('odom', 'path_error'):
+            return None
+        if spec.key == 'odom':
+            def build(stamp: int, raw: bytes) -> list[tuple[str, int, bytes]]:
+                return topics.odometry(stamp, raw)
+        else:
+            def build(stamp: int, raw: bytes) -> list[tuple[str, int, bytes]]:
+                return topics.path_error(stamp, raw) if topics.wants_path_error(stamp) else []
+
+        def hook(stamp: int, raw: bytes) -> None:
+            began = time.perf_counter_ns()
+            self._write_viewer(build(stamp, raw))
+            self._viewer_ns += time.perf_counter_ns() - began
+        return hook
+
+    def _write_viewer(self, messages: list[tuple[str, int, bytes]]) -> None:
+        for key, stamp, raw in messages:
+            self._writer.write(self._viewer_connections[key], stamp, raw)
+            self.viewer_counts[self._contract.topic(key).name] += 1
+
     def _write_run_info(self, stamp: int) -> None:
         raw = self._store.serialize_cdr(self._store.types['std_msgs/msg/String'](
             data=self._run_info), 'std_msgs/msg/String')
@@ -418,6 +650,8 @@ class BagRecorder(Node):
         """Message counts and the recorder's cost so far."""
         recorded = sum(self.counts.values())
         return {'messages': dict(self.counts), 'messages_total': recorded,
+                'viewer_messages': dict(self.viewer_counts),
+                'viewer_time_s': self._viewer_ns / 1e9,
                 'callback_time_s': self._callback_ns / 1e9,
                 'callback_mean_us': self._callback_ns / 1e3 / recorded if recorded else 0.0,
                 'callback_max_us': self._callback_max_ns / 1e3,
@@ -429,6 +663,8 @@ class BagRecorder(Node):
         if self._closed:
             return
         self._closed = True
+        if self._viewer_topics is not None:
+            self._write_viewer(self._viewer_topics.finish())
         if not self._run_info_written:
             self._write_run_info(self._last_clock if self._last_clock is not None
                                  else self._receive_time())
@@ -439,7 +675,9 @@ class BagRecorder(Node):
             f"bag closed: {self.bag_path}, {stats['messages_total']} messages "
             f"({', '.join(f'{t} {n}' for t, n in stats['messages'].items())}); callbacks "
             f"{stats['callback_mean_us']:.1f} us mean, {stats['callback_max_us']:.0f} us max; "
-            f"CPU {stats['cpu_time_s']:.2f} s over {stats['wall_time_s']:.1f} s")
+            f"CPU {stats['cpu_time_s']:.2f} s over {stats['wall_time_s']:.1f} s"
+            + (f"; viewer topics {', '.join(f'{t} {n}' for t, n in self.viewer_counts.items())}"
+               f" ({stats['viewer_time_s']:.2f} s)" if self.viewer else ''))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
