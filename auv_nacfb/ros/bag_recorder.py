@@ -51,7 +51,6 @@ chunks, default false), ``bag.wait_for_publishers`` (double, s, default 5.0, 0: 
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import signal
@@ -68,7 +67,7 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 from auv_nacfb.bag.writer import (
@@ -90,6 +89,7 @@ from auv_nacfb.bag.writer import (
 from auv_nacfb.config import unflatten
 from auv_nacfb.contract import TopicSpec, load_contract
 from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.ros import conversions as conv
 
 NODE_NAME = 'bag_recorder'
 EXIT_OK = 0
@@ -117,33 +117,17 @@ OWN_PARAMETER_PREFIXES = ('bag.', 'qos_overrides.')
 RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 _NS_PER_S = 1_000_000_000
 
-_RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE,
-                'best_effort': ReliabilityPolicy.BEST_EFFORT,
-                'system_default': ReliabilityPolicy.SYSTEM_DEFAULT}
-_DURABILITY = {'volatile': DurabilityPolicy.VOLATILE,
-               'transient_local': DurabilityPolicy.TRANSIENT_LOCAL,
-               'system_default': DurabilityPolicy.SYSTEM_DEFAULT}
-_HISTORY = {'keep_last': HistoryPolicy.KEEP_LAST, 'keep_all': HistoryPolicy.KEEP_ALL,
-            'system_default': HistoryPolicy.SYSTEM_DEFAULT}
-
-
 class RecorderError(Exception):
     """A parameter the recorder cannot run with (exit code 2)."""
 
 
 def qos_profile(spec: TopicSpec, depth: int | None = None) -> QoSProfile:
     """Return the rclpy QoS of a contract topic, queue ``depth`` (default: the contract's)."""
-    qos = spec.qos
-    return QoSProfile(reliability=_RELIABILITY[qos['reliability']],
-                      durability=_DURABILITY[qos['durability']],
-                      history=_HISTORY[qos['history']],
-                      depth=int(qos['depth']) if depth is None else depth)
+    return conv.qos_profile(spec.qos if depth is None else dict(spec.qos, depth=depth))
 
 
-def message_class(msgtype: str) -> type:
-    """Import the rclpy message class of ``'pkg/msg/Name'``."""
-    package, _, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{package}.msg'), name)
+#: Import the rclpy message class of ``'pkg/msg/Name'`` (one implementation: conversions).
+message_class = conv.message_class
 
 
 # --- log time from the serialized bytes ------------------------------------------------------
