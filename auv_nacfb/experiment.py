@@ -13,6 +13,7 @@ A run directory holds::
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 import shutil
@@ -26,8 +27,15 @@ import numpy as np
 import yaml
 
 from auv_nacfb import __version__
-from auv_nacfb.config import apply_overrides, config_sha256, find_share_file, load_parameter_files
+from auv_nacfb.config import (
+    apply_overrides,
+    config_sha256,
+    find_share_file,
+    flatten,
+    load_parameter_files,
+)
 from auv_nacfb.core.closed_loop import initial_path_parameter, run
+from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.core.metrics import KpiSettings, compute_kpis, kpi_settings_from_config
 from auv_nacfb.core.scenario import Scenario
 
@@ -45,11 +53,61 @@ def default_config_files() -> list[Path]:
     return [find_share_file(name) for name in DEFAULT_CONFIG_FILES]
 
 
+#: Parameters read outside the default files' tree: by the ROS nodes (docs/ros_graph.md)
+#: and the KPI settings (core.metrics), with their defaults when absent.
+EXTRA_KNOWN_PARAMETERS = ('controller_type', 'use_sim_time', 'metrics.convergence_radius',
+                          'metrics.steady_window')
+EXTRA_KNOWN_PREFIXES = ('bag.', 'qos_overrides.')
+
+
+def known_parameters(defaults: Mapping) -> set[str]:
+    """Return every parameter name a configuration may hold.
+
+    The defaults' own names, each path type's sub-keys (``path.helix.radius``, ...) and the
+    parameters read outside the core.
+    """
+    from auv_nacfb.core.paths import DEFAULTS as PATH_DEFAULTS
+
+    names = set(flatten(defaults)) | set(EXTRA_KNOWN_PARAMETERS)
+    names |= {f'path.{kind}.{key}' for kind, keys in PATH_DEFAULTS.items() for key in keys}
+    return names
+
+
+def check_unknown_parameters(config: Mapping, defaults: Mapping) -> None:
+    """Refuse a parameter no component reads (a typo would otherwise be ignored silently)."""
+    known = known_parameters(defaults)
+    for name, value in flatten(config).items():
+        if name in known or name.startswith(EXTRA_KNOWN_PREFIXES):
+            continue
+        close = difflib.get_close_matches(name, sorted(known), n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ''
+        raise ConfigError(name, value, f'unknown parameter{hint}')
+
+
 def resolve_config(config_files: Sequence[str | Path] = (), overrides: Sequence[str] = (),
                    use_defaults: bool = True) -> dict:
-    """Merge the default files, ``config_files`` (in order) and ``key=value`` overrides."""
-    files = (default_config_files() if use_defaults else []) + [Path(f) for f in config_files]
-    return apply_overrides(load_parameter_files(files), list(overrides))
+    """Merge the default files, ``config_files`` (in order) and ``key=value`` overrides.
+
+    With the defaults, a parameter that none of them defines (nor a path type's sub-keys,
+    nor the ROS-only ones) is refused with a ConfigError naming it and the closest name.
+    """
+    defaults = load_parameter_files(default_config_files()) if use_defaults else {}
+    merged = load_parameter_files([Path(f) for f in config_files])
+    config = apply_overrides(_merged(defaults, merged), list(overrides))
+    if use_defaults:
+        check_unknown_parameters(config, defaults)
+    return config
+
+
+def _merged(base: Mapping, top: Mapping) -> dict:
+    """Deep merge of two nested parameter mappings (``top`` wins), as several files merge."""
+    out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in base.items()}
+    for key, value in top.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = value
+    return out
 
 
 def kpi_settings(config: Mapping) -> KpiSettings:

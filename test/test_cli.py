@@ -196,3 +196,20 @@ def test_config_file_values_are_applied(tmp_path, capsys):
     assert main(['sim', '--out', str(out), '--config', str(config), '--no-figures']) == EXIT_OK
     metrics = json.loads((out / 'metrics.json').read_text())
     assert metrics['seed'] == 7 and metrics['duration_s'] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize(('override', 'suggestion'), [
+    ('controller.nacfb.sigmaa=1.0', 'controller.nacfb.sigma'),
+    ('path.helix.raduis=3.0', 'path.helix.radius'),
+    ('sim.durration=5.0', 'sim.duration'),
+])
+def test_a_misspelt_parameter_is_refused_with_the_closest_name(tmp_path, capsys, override,
+                                                               suggestion):
+    """A typo is not silently ignored: exit 2, one line naming it and the closest name."""
+    out = tmp_path / 'run'
+    assert main(['sim', '--out', str(out), '--set', override]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert f"unknown parameter; did you mean '{suggestion}'?" in err[0]
+    assert override.split('=')[0] in err[0]
+    assert not out.exists()

@@ -1,0 +1,88 @@
+"""auv-nacfb sweep: runs, summary, reproducibility from the YAML alone, bad files."""
+
+import csv
+import json
+
+import pytest
+
+from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.sweep import load_sweep, run_sweep
+
+SWEEP = """
+sweep:
+  name: tiny
+  set: ['sim.duration=3.0']
+  controllers: [nacfb, smc]
+  seeds: {first: 0, count: 2}
+  grid:
+    controller.nominal_inertia_scale: [0.7, 1.3]
+  bags: true
+"""
+
+
+@pytest.fixture(scope='module')
+def swept(tmp_path_factory):
+    """Run the tiny sweep once (8 runs of 3 s)."""
+    root = tmp_path_factory.mktemp('sweep')
+    path = root / 'tiny.yaml'
+    path.write_text(SWEEP)
+    out, rows, table = run_sweep(path, root / 'out', jobs=2)
+    return path, out, rows, table
+
+
+def test_every_member_runs_and_writes_its_bag_and_metrics(swept):
+    """Controllers x seeds x grid points: one directory each, with its bag and metrics."""
+    _, out, rows, _ = swept
+    assert len(rows) == 2 * 2 * 2
+    for row in rows:
+        run_dir = out / 'runs' / row['run_id']
+        assert (run_dir / 'bag' / 'metadata.yaml').is_file()
+        metrics = json.loads((run_dir / 'metrics.json').read_text())
+        assert metrics['seed'] == row['seed'] and metrics['controller'] == row['controller']
+        assert metrics['grid_point'] == {'controller.nominal_inertia_scale':
+                                         row['controller.nominal_inertia_scale']}
+
+
+def test_summary_groups_seeds_with_mean_std_and_worst(swept):
+    """One summary row per controller and grid point, over the seeds."""
+    _, out, rows, table = swept
+    assert len(table) == 4                     # 2 controllers x 2 grid points
+    for entry in table:
+        members = [r for r in rows if r['controller'] == entry['controller']
+                   and r['controller.nominal_inertia_scale']
+                   == entry['controller.nominal_inertia_scale']]
+        values = [m['rms_e'] for m in members]
+        assert entry['runs'] == 2
+        assert entry['rms_e_mean'] == pytest.approx(sum(values) / 2)
+        assert entry['rms_e_worst'] == max(values)
+    assert (out / 'summary.md').read_text().count('\n| ') == 1 + 4   # header + rows
+    with (out / 'summary.csv').open() as f:
+        assert len(list(csv.DictReader(f))) == 4
+
+
+def test_a_sweep_is_reproducible_from_its_file_alone(swept, tmp_path):
+    """The same file gives the same numbers (on one worker as on two)."""
+    path, out, rows, _ = swept
+    _, again, _ = run_sweep(path, tmp_path / 'again', jobs=1)
+    assert [r['rms_e'] for r in again] == [r['rms_e'] for r in rows]
+
+
+def test_an_existing_sweep_directory_is_refused(swept):
+    """Nothing is overwritten silently."""
+    path, out, _, _ = swept
+    with pytest.raises(FileExistsError, match='already holds a sweep'):
+        run_sweep(path, out)
+
+
+@pytest.mark.parametrize(('text', 'match'), [
+    ('sweep: {controllers: [pid]}', r'sweep\.controllers\[0\] = .pid.'),
+    ('sweep: {seeds: [0, 1.5]}', r'sweep\.seeds\[1\] = 1\.5'),
+    ('sweep: {grid: {sim.seed: 3}}', r'sweep\.grid'),
+    ('nothing: here', r'sweep = None: required parameter is missing'),
+])
+def test_bad_sweep_files_name_the_parameter(tmp_path, text, match):
+    """A bad sweep file raises a ConfigError naming the entry."""
+    path = tmp_path / 'bad.yaml'
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load_sweep(path)
