@@ -41,10 +41,10 @@ from auv_nacfb.core.scenario import CONTROLLER_TYPES, Scenario
 
 #: KPIs summarised per group: (name in runs.csv, how 'worst' is taken).
 SUMMARY_KPIS = (
-    ('convergence_time_s', max), ('rms_s', max), ('rms_e', max), ('rms_h', max),
+    ('convergence_time_s', max), ('rms_s_m', max), ('rms_e_m', max), ('rms_h_m', max),
     ('rms_theta_e_deg', max), ('rms_psi_e_deg', max), ('rms_course_error_deg', max),
-    ('max_abs_e', max), ('max_abs_h', max), ('energy_tau_u', max),
-    ('saturated_after_30s', max),
+    ('max_abs_e_m', max), ('max_abs_h_m', max), ('energy_tau_u_N2s', max),
+    ('saturated_fraction_after_30s', max),
 )
 
 
@@ -121,13 +121,13 @@ def _flat_kpis(kpi: Mapping) -> dict[str, float | None]:
     rms, mx = kpi['rms'], kpi['max_abs']
     return {
         'convergence_time_s': kpi['convergence_time_s'],
-        'rms_s': rms['s'], 'rms_e': rms['e'], 'rms_h': rms['h'],
+        'rms_s_m': rms['s'], 'rms_e_m': rms['e'], 'rms_h_m': rms['h'],
         'rms_theta_e_deg': math.degrees(rms['theta_e']),
         'rms_psi_e_deg': math.degrees(rms['psi_e']),
         'rms_course_error_deg': math.degrees(kpi['course_error_rms_rad']),
-        'max_abs_e': mx['e'], 'max_abs_h': mx['h'],
-        'energy_tau_u': kpi['control_energy']['tau_u'],
-        'saturated_after_30s': max(kpi['saturated_fraction_after_30s'].values()),
+        'max_abs_e_m': mx['e'], 'max_abs_h_m': mx['h'],
+        'energy_tau_u_N2s': kpi['control_energy']['tau_u'],
+        'saturated_fraction_after_30s': max(kpi['saturated_fraction_after_30s'].values()),
     }
 
 
@@ -189,14 +189,14 @@ def _fmt(value: object) -> str:
     if value is None:
         return 'n/a'
     if isinstance(value, float):
-        return f'{value:.4g}'
+        return f'{value:.3g}'
     return str(value)
 
 
 def summary_markdown(table: Sequence[Mapping], grid_keys: Sequence[str]) -> str:
     """Format the summary as a Markdown table: mean +- std (worst) per KPI."""
-    shown = ('convergence_time_s', 'rms_s', 'rms_e', 'rms_h', 'rms_theta_e_deg',
-             'rms_psi_e_deg', 'rms_course_error_deg', 'saturated_after_30s')
+    shown = ('convergence_time_s', 'rms_s_m', 'rms_e_m', 'rms_h_m', 'rms_theta_e_deg',
+             'rms_psi_e_deg', 'rms_course_error_deg', 'saturated_fraction_after_30s')
     head = ['controller', *grid_keys, 'runs', 'failed', *shown]
     lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
     for e in table:
@@ -242,7 +242,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
             conv = row['convergence_time_s']
             print(f"[{done:{len(str(len(runs)))}d}/{len(runs)}] {row['run_id']}: "
                   f"{row['status']}, convergence {'never' if conv is None else f'{conv:.1f} s'}"
-                  f", rms e {row['rms_e']:.3f} m, {time.perf_counter() - t0:.0f} s elapsed",
+                  f", rms e {row['rms_e_m']:.3f} m, {time.perf_counter() - t0:.0f} s elapsed",
                   file=stream, flush=True)
     rows.sort(key=lambda r: r['run_id'])
     table = summarise(rows, grid_keys)

@@ -51,10 +51,10 @@ def test_summary_groups_seeds_with_mean_std_and_worst(swept):
         members = [r for r in rows if r['controller'] == entry['controller']
                    and r['controller.nominal_inertia_scale']
                    == entry['controller.nominal_inertia_scale']]
-        values = [m['rms_e'] for m in members]
+        values = [m['rms_e_m'] for m in members]
         assert entry['runs'] == 2
-        assert entry['rms_e_mean'] == pytest.approx(sum(values) / 2)
-        assert entry['rms_e_worst'] == max(values)
+        assert entry['rms_e_m_mean'] == pytest.approx(sum(values) / 2)
+        assert entry['rms_e_m_worst'] == max(values)
     assert (out / 'summary.md').read_text().count('\n| ') == 1 + 4   # header + rows
     with (out / 'summary.csv').open() as f:
         assert len(list(csv.DictReader(f))) == 4
@@ -64,7 +64,7 @@ def test_a_sweep_is_reproducible_from_its_file_alone(swept, tmp_path):
     """The same file gives the same numbers (on one worker as on two)."""
     path, out, rows, _ = swept
     _, again, _ = run_sweep(path, tmp_path / 'again', jobs=1)
-    assert [r['rms_e'] for r in again] == [r['rms_e'] for r in rows]
+    assert [r['rms_e_m'] for r in again] == [r['rms_e_m'] for r in rows]
 
 
 def test_an_existing_sweep_directory_is_refused(swept):
