@@ -14,6 +14,7 @@ from auv_nacfb.core.scenario import CONTROLLER_TYPES
 EXIT_OK = 0
 EXIT_USAGE = 2        # argparse's own code for bad arguments
 EXIT_RUN_STOPPED = 3  # the simulation stopped early (e.g. pitch singularity guard)
+DEMO_OUT = Path('runs/demo')
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -42,8 +43,11 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument('--out', required=True, type=Path, help='run directory to write')
     demo = sub.add_parser('demo', help="the paper's spiral scenario through the ROS 2 node "
                           'graph into runs/demo')
-    demo.add_argument('--out', type=Path, default=Path('runs/demo'),
-                      help='run directory (a previous demo there is replaced)')
+    demo.add_argument('--out', type=Path, default=DEMO_OUT,
+                      help=f'run directory (default {DEMO_OUT}, where a previous demo is '
+                      'replaced; elsewhere an existing run needs --overwrite)')
+    demo.add_argument('--overwrite', action='store_true',
+                      help='replace a run already in --out')
     demo.add_argument('--controller', choices=CONTROLLER_TYPES, default='nacfb')
     demo.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
     demo.add_argument('--in-process', action='store_true',
@@ -101,12 +105,14 @@ def _run(args: argparse.Namespace, overwrite: bool) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
+    overwrite = args.overwrite or args.out == DEMO_OUT   # the demo's own directory is reused
     if args.in_process:
         args.config, args.set, args.seed, args.duration = [], [], None, None
-        return _run(args, overwrite=True)
+        return _run(args, overwrite=overwrite)
     from auv_nacfb.experiment import graph_demo
     try:
-        summary = graph_demo(args.out, args.controller, figures=not args.no_figures)
+        summary = graph_demo(args.out, args.controller, figures=not args.no_figures,
+                             overwrite=overwrite)
     except RuntimeError as exc:
         print(f'auv-nacfb demo: {exc}', file=sys.stderr)
         return EXIT_RUN_STOPPED

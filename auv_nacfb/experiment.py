@@ -242,7 +242,7 @@ def max_position_difference(a, b) -> float:
 
 
 def graph_demo(out: str | Path, controller: str = 'nacfb', figures: bool = True,
-               stream=None) -> RunSummary:
+               stream=None, overwrite: bool = True) -> RunSummary:
     """Run the paper's scenario through the ROS 2 node graph into ``out``.
 
     ``auv-nacfb launch config/paper_spiral.launch.yaml`` starts plant_sim, path_guidance,
@@ -261,7 +261,7 @@ def graph_demo(out: str | Path, controller: str = 'nacfb', figures: bool = True,
     config = resolve_config(overrides=[f'controller.type={controller}'])
     scenario = Scenario.from_config(config)  # validate before anything starts or is removed
     out = Path(out)
-    prepare_out_dir(out, overwrite=True)
+    prepare_out_dir(out, overwrite=overwrite)
     parser = argparse.ArgumentParser()
     launch.add_arguments(parser)
     args = parser.parse_args([str(find_share_file(DEMO_LAUNCH_FILE)),
