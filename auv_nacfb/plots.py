@@ -186,7 +186,10 @@ def make_figures(runs: Sequence[tuple[str, RunLog]], desired_path: np.ndarray,
     save(fig, FIGURE_NAMES[5])
 
     # Fig. 12: RBF network estimates of the lumped uncertainties (runs without them skipped).
-    fig, axes = stacked(3, 'Fig. 12: estimated lumped uncertainty (RBF NN)')
+    # NACFB: the RBF output W_hat xi; SMC/backstepping: their nominal-model term. NACFB's
+    # integral terms carry the steady part (docs/results.md), so its curve settles near 0.
+    fig, axes = stacked(3, 'Fig. 12: lumped-dynamics estimate in the control law '
+                           '(NACFB: RBF output; others: nominal model)')
     estimating = [(label, log, colour)
                   for (label, log), colour in zip(logs, colours, strict=True)
                   if all(name in log.telemetry_labels for name, _, _ in NN_ESTIMATES)]

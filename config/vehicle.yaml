@@ -1,6 +1,6 @@
 # Vehicle model of the plant (eqs 3, 4, 48). The paper's vehicle data [37] is not public:
 # these are the 5-DOF underactuated AUV of Pettersen & Egeland (1999) / K. D. Do (2013),
-# which has exactly the paper's model structure (DESIGN.md section 6, a project choice).
+# which has exactly the paper's model structure (the design brief, section 6, a project choice).
 /**:
   ros__parameters:
     vehicle:

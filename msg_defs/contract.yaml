@@ -2,7 +2,7 @@
 # mappings, units, frames and QoS. Nodes, the bag recorder/reader, the plots and the tests
 # read this file (auv_nacfb/contract.py); nothing else hard-codes a topic name.
 #
-# Conventions (DESIGN.md section 3): earth-fixed NED ("world_ned", z down) and body FRD
+# Conventions (the design brief, section 3): earth-fixed NED ("world_ned", z down) and body FRD
 # ("base_link_frd"); state x = [x, y, z, theta, psi, u, v, w, q, r] in SI units and radians.
 # Roll is absent (5 DOF): orientation quaternions are built from (roll=0, pitch=theta,
 # yaw=psi) in the ZYX convention, q = Rz(psi) Ry(theta), the rotation body -> world.

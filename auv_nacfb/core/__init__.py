@@ -1,1 +1,1 @@
-"""Mathematics of the closed loop: no ROS, no files, no clocks (DESIGN.md section 2)."""
+"""Mathematics of the closed loop: no ROS, no files, no clocks (the design brief, section 2)."""

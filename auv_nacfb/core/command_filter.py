@@ -7,8 +7,9 @@ Per channel, with the raw virtual command x_c and filter states (x_cf, x_cf_dot)
 
 S_M clips to the magnitude limits and S_R to the rate limit. Without limits this is
 ``x_cf_ddot = -2 zeta w_n x_cf_dot - w_n^2 (x_cf - x_c)``: eq (16) with its typo
-(``v_cf_dot - v_c``) corrected (DESIGN.md section 7). The filter gives the virtual command's
-value and its first two derivatives without differentiating anything analytically.
+(``v_cf_dot - v_c``) corrected (the design brief, section 7). The filter gives the virtual
+command's value and its first two derivatives without differentiating anything
+analytically.
 
 Discretisation: x_c is held over a control step (zero-order hold). A channel whose rate limit
 is inactive at the start of the step is advanced by the exact discretisation of the linear

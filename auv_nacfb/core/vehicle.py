@@ -7,7 +7,7 @@ eq (4) with a minus sign, as in the paper.
 
 Vehicle data: the paper's vehicle [37] is not public. The defaults (config/vehicle.yaml) are
 the 5-DOF underactuated AUV of Pettersen & Egeland (1999) / K. D. Do (2013), which has
-exactly the paper's model structure (DESIGN.md section 6).
+exactly the paper's model structure (the design brief, section 6).
 """
 
 from __future__ import annotations

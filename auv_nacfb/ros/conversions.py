@@ -6,7 +6,7 @@ mappings below are the ones the contract documents (state, wrench, disturbance, 
 arrays). Stamps are integer nanoseconds (``t_k = k * round(dt * 1e9)``) so that equality of
 stamps is exact; seconds are only derived from them.
 
-Conventions (DESIGN.md section 3): NED world, FRD body, state
+Conventions (the design brief, section 3): NED world, FRD body, state
 ``x = [x, y, z, theta, psi, u, v, w, q, r]``; orientation is the quaternion of
 ``q = Rz(psi) Ry(theta)`` (roll 0) and the twist is in body axes.
 """
