@@ -308,15 +308,9 @@ def test_not_a_bag_raises(tmp_path: Path) -> None:
         read_run_bag(tmp_path / 'plain')
 
 
-def test_bag_without_odom_raises(tmp_path: Path) -> None:
+def test_bag_without_odom_raises(no_odom_bag: Path) -> None:
     """A bag without /auv/odom is rejected naming the path and the topic."""
-    store = typestore()
-    path = tmp_path / 'no_odom'
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        connection = writer.add_connection('/auv/run_info', 'std_msgs/msg/String',
-                                           typestore=store)
-        message = store.types['std_msgs/msg/String'](data='{}')
-        writer.write(connection, 0, store.serialize_cdr(message, 'std_msgs/msg/String'))
+    path = no_odom_bag
     with pytest.raises(ValueError, match=r'no_odom .*no /auv/odom messages'):
         read_run_bag(path)
 

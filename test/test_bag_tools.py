@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 import yaml
 from rosbags.highlevel import AnyReader
-from rosbags.rosbag2 import StoragePlugin, Writer
 from test_bag import TELEMETRY_LABELS, desired_path, synthetic_log
 
 from auv_nacfb.bag import tools
@@ -296,19 +295,6 @@ def test_cli_info_prints_text_and_json(viewer_bag: tuple[Path, RunLog],
     assert '/auv/odom' in capsys.readouterr().out
     assert run_cli(['info', str(path / 'run.mcap'), '--json']) == 0
     assert json.loads(capsys.readouterr().out)['message_count'] > 6 * ROWS
-
-
-@pytest.fixture
-def no_odom_bag(tmp_path: Path) -> Path:
-    """Return a valid rosbag2 directory holding only /auv/run_info."""
-    store = typestore()
-    path = tmp_path / 'no_odom'
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        connection = writer.add_connection('/auv/run_info', 'std_msgs/msg/String',
-                                           typestore=store)
-        message = store.types['std_msgs/msg/String'](data='{}')
-        writer.write(connection, 0, store.serialize_cdr(message, 'std_msgs/msg/String'))
-    return path
 
 
 @pytest.mark.parametrize('command', [['info'], ['plot'], ['export', '--out', 'X'],

@@ -6,7 +6,6 @@ import signal
 
 import numpy as np
 import pytest
-from ros_harness import RosHarness
 
 from auv_nacfb.bag.reader import read_run_bag
 from auv_nacfb.bag.recover import recover_bag
@@ -16,16 +15,6 @@ pytestmark = pytest.mark.ros
 
 #: The bound of issue 4: a killed recorder loses at most about 1 s of the run.
 MAX_LOSS_S = 1.0
-
-
-@pytest.fixture
-def ros(tmp_path, monkeypatch):
-    """Give the test a private ROS domain and a probe node; stop every process after it."""
-    harness = RosHarness(tmp_path, monkeypatch.setenv)
-    try:
-        yield harness
-    finally:
-        harness.close()
 
 
 def test_recover_after_sigkill_holds_all_but_the_last_second(ros, tmp_path):

@@ -62,16 +62,6 @@ def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run / 'bag'
 
 
-@pytest.fixture
-def ros(tmp_path, monkeypatch):
-    """Give the test a private ROS domain and a probe node; stop every process after it."""
-    harness = RosHarness(tmp_path, monkeypatch.setenv)
-    try:
-        yield harness
-    finally:
-        harness.close()
-
-
 def start_replay(ros: RosHarness, *args: str) -> NodeProcess:
     """Start ``auv-nacfb replay ARGS`` in the harness's domain; the harness stops it."""
     log = ros.tmp_path / f'replay-{len(ros.processes)}.log'

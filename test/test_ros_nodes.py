@@ -17,7 +17,6 @@ from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from ros_harness import (
-    RosHarness,
     overrides_of,
     remove_orphaned_shm,
     shm_files,
@@ -58,16 +57,6 @@ def _no_shm_left_by_this_module():
     before = shm_files()
     yield
     remove_orphaned_shm(before)
-
-
-@pytest.fixture
-def ros(tmp_path, monkeypatch):
-    """Give the test a private ROS domain and a probe node; stop every process after it."""
-    harness = RosHarness(tmp_path, monkeypatch.setenv)
-    try:
-        yield harness
-    finally:
-        harness.close()
 
 
 def scenario_of(ros_params=()) -> Scenario:

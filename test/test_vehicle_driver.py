@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 import yaml
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from ros_harness import RosHarness
 
 from auv_nacfb.core.closed_loop import run
 from auv_nacfb.core.integrate import rk4_step
@@ -107,16 +106,6 @@ class StandInDriver:
         self.x = rk4_step(derivatives, 0.0, self.x, self.dt, applied, np.zeros(5),
                           self.vehicle)
         self.trajectory.append(self.x.copy())
-
-
-@pytest.fixture
-def ros(tmp_path, monkeypatch):
-    """Give the test a private ROS domain; stop every process after it."""
-    harness = RosHarness(tmp_path, monkeypatch.setenv)
-    try:
-        yield harness
-    finally:
-        harness.close()
 
 
 def test_guidance_and_controller_drive_a_stand_in_vehicle(ros):

@@ -1,0 +1,37 @@
+"""Fixtures shared by the test modules."""
+
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture
+def ros(tmp_path, monkeypatch):
+    """Give the test a private ROS domain and a probe node; stop every process after it.
+
+    rclpy is imported only by the tests that ask for this fixture (test/ros_harness.py).
+    """
+    from ros_harness import RosHarness
+
+    harness = RosHarness(tmp_path, monkeypatch.setenv)
+    try:
+        yield harness
+    finally:
+        harness.close()
+
+
+@pytest.fixture
+def no_odom_bag(tmp_path: Path) -> Path:
+    """Return a valid rosbag2 directory holding only /auv/run_info."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from auv_nacfb.bag.writer import typestore
+
+    store = typestore()
+    path = tmp_path / 'no_odom'
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection('/auv/run_info', 'std_msgs/msg/String',
+                                           typestore=store)
+        message = store.types['std_msgs/msg/String'](data='{}')
+        writer.write(connection, 0, store.serialize_cdr(message, 'std_msgs/msg/String'))
+    return path
