@@ -11,9 +11,9 @@ import platform
 import time
 from collections.abc import Sequence
 
+from auv_nacfb.config import resolve_config
 from auv_nacfb.core.closed_loop import run
 from auv_nacfb.core.scenario import CONTROLLER_TYPES, Scenario
-from auv_nacfb.experiment import resolve_config
 
 #: Issue target: 200 s of the paper's scenario in <= 2 s wall, in-process.
 TARGET_S = 2.0
@@ -54,13 +54,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from auv_nacfb.bag.reader import read_run_bag
     from auv_nacfb.bag.writer import write_run_bag
-    from auv_nacfb.experiment import desired_path_points
     with tempfile.TemporaryDirectory() as tmp:
         counter = iter(range(10 ** 6))
 
         def write() -> None:
             write_run_bag(Path(tmp) / f'bag{next(counter)}', result.log,
-                          desired_path_points(scenario), {'bench': True})
+                          scenario.desired_path_points(), {'bench': True})
         print(f'  bag write     {_time(write, args.repeat):6.3f} s for {result.log.n} rows')
         read = _time(lambda: read_run_bag(Path(tmp) / 'bag0'), args.repeat)
         print(f'  bag read      {read:6.3f} s')

@@ -94,8 +94,9 @@ def _print_summary(summary) -> None:
 
 
 def _run(args: argparse.Namespace, overwrite: bool) -> int:
+    from auv_nacfb.config import resolve_config
     from auv_nacfb.core.scenario import Scenario
-    from auv_nacfb.experiment import resolve_config, simulate_to_directory
+    from auv_nacfb.experiment import simulate_to_directory
     config = resolve_config(args.config, _overrides(args))
     scenario = Scenario.from_config(config)  # every value validated before --out is touched
     summary = simulate_to_directory(scenario, args.out, overwrite=overwrite,

@@ -17,6 +17,7 @@ Every section of every file is merged in order, later values winning, as several
 from __future__ import annotations
 
 import copy
+import difflib
 import hashlib
 import json
 import os
@@ -380,6 +381,63 @@ def find_share_file(relative: str) -> pathlib.Path:
     if ament_share is None:
         looked += f" and the ament index (no package '{PACKAGE_NAME}' found)"
     raise FileNotFoundError(f"{PACKAGE_NAME} data file '{rel}' not found; looked in: {looked}")
+
+
+# --- the run configuration: defaults, user files, overrides ---------------------------------
+
+#: The configuration every run starts from; user files and overrides go on top.
+DEFAULT_CONFIG_FILES = ('config/vehicle.yaml', 'config/controllers.yaml',
+                        'config/paper_spiral.yaml')
+#: Parameters read outside the default files' tree: by the ROS nodes (docs/ros_graph.md)
+#: and the KPI settings (core.metrics), with their defaults when absent.
+EXTRA_KNOWN_PARAMETERS = ('controller_type', 'use_sim_time', 'metrics.convergence_radius',
+                          'metrics.steady_window')
+EXTRA_KNOWN_PREFIXES = ('bag.', 'qos_overrides.')
+
+
+def default_config_files() -> list[pathlib.Path]:
+    """Locate the package's default parameter files (source tree or installed share/)."""
+    return [find_share_file(name) for name in DEFAULT_CONFIG_FILES]
+
+
+def known_parameters(defaults: Mapping) -> set[str]:
+    """Return every parameter name a configuration may hold.
+
+    The defaults' own names, each path type's sub-keys (``path.helix.radius``, ...) and the
+    parameters read outside the core.
+    """
+    from auv_nacfb.core.paths import DEFAULTS as PATH_DEFAULTS
+
+    names = set(flatten(defaults)) | set(EXTRA_KNOWN_PARAMETERS)
+    names |= {f'path.{kind}.{key}' for kind, keys in PATH_DEFAULTS.items() for key in keys}
+    return names
+
+
+def check_unknown_parameters(config: Mapping, defaults: Mapping) -> None:
+    """Refuse a parameter no component reads (a typo would otherwise be ignored silently)."""
+    known = known_parameters(defaults)
+    for name, value in flatten(config).items():
+        if name in known or name.startswith(EXTRA_KNOWN_PREFIXES):
+            continue
+        close = difflib.get_close_matches(name, sorted(known), n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ''
+        raise ConfigError(name, value, f'unknown parameter{hint}')
+
+
+def resolve_config(config_files: Sequence[str | os.PathLike] = (),
+                   overrides: Sequence[str] = (), use_defaults: bool = True) -> dict:
+    """Merge the default files, ``config_files`` (in order) and ``key=value`` overrides.
+
+    With the defaults, a parameter that none of them defines (nor a path type's sub-keys,
+    nor the ROS-only ones) is refused with a ConfigError naming it and the closest name.
+    """
+    defaults = load_parameter_files(default_config_files()) if use_defaults else {}
+    config = _deep_merge_copy(defaults)
+    _deep_merge(config, load_parameter_files([pathlib.Path(f) for f in config_files]))
+    config = apply_overrides(config, list(overrides))
+    if use_defaults:
+        check_unknown_parameters(config, defaults)
+    return config
 
 
 def _ament_share_directory() -> pathlib.Path | None:

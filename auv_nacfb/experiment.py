@@ -13,11 +13,9 @@ A run directory holds::
 
 from __future__ import annotations
 
-import difflib
 import json
 import math
 import shutil
-import subprocess
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -26,128 +24,14 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from auv_nacfb import __version__
-from auv_nacfb.config import (
-    apply_overrides,
-    config_sha256,
-    find_share_file,
-    flatten,
-    load_parameter_files,
-)
-from auv_nacfb.core.closed_loop import initial_path_parameter, run
-from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.config import find_share_file, resolve_config
+from auv_nacfb.core.closed_loop import run
 from auv_nacfb.core.metrics import KpiSettings, compute_kpis, kpi_settings_from_config
 from auv_nacfb.core.scenario import Scenario
+from auv_nacfb.provenance import run_metadata
 
-#: The configuration every run starts from; user files and overrides go on top.
-DEFAULT_CONFIG_FILES = ('config/vehicle.yaml', 'config/controllers.yaml',
-                        'config/paper_spiral.yaml')
 #: Artefacts of a run directory (what --overwrite replaces, nothing else).
 RUN_ARTEFACTS = ('bag', 'config.yaml', 'metrics.json', 'figures')
-#: Points of the desired path written to the bag and drawn in the figures.
-DESIRED_PATH_POINTS = 2000
-
-
-def default_config_files() -> list[Path]:
-    """Locate the package's default parameter files (source tree or installed share/)."""
-    return [find_share_file(name) for name in DEFAULT_CONFIG_FILES]
-
-
-#: Parameters read outside the default files' tree: by the ROS nodes (docs/ros_graph.md)
-#: and the KPI settings (core.metrics), with their defaults when absent.
-EXTRA_KNOWN_PARAMETERS = ('controller_type', 'use_sim_time', 'metrics.convergence_radius',
-                          'metrics.steady_window')
-EXTRA_KNOWN_PREFIXES = ('bag.', 'qos_overrides.')
-
-
-def known_parameters(defaults: Mapping) -> set[str]:
-    """Return every parameter name a configuration may hold.
-
-    The defaults' own names, each path type's sub-keys (``path.helix.radius``, ...) and the
-    parameters read outside the core.
-    """
-    from auv_nacfb.core.paths import DEFAULTS as PATH_DEFAULTS
-
-    names = set(flatten(defaults)) | set(EXTRA_KNOWN_PARAMETERS)
-    names |= {f'path.{kind}.{key}' for kind, keys in PATH_DEFAULTS.items() for key in keys}
-    return names
-
-
-def check_unknown_parameters(config: Mapping, defaults: Mapping) -> None:
-    """Refuse a parameter no component reads (a typo would otherwise be ignored silently)."""
-    known = known_parameters(defaults)
-    for name, value in flatten(config).items():
-        if name in known or name.startswith(EXTRA_KNOWN_PREFIXES):
-            continue
-        close = difflib.get_close_matches(name, sorted(known), n=1)
-        hint = f"; did you mean '{close[0]}'?" if close else ''
-        raise ConfigError(name, value, f'unknown parameter{hint}')
-
-
-def resolve_config(config_files: Sequence[str | Path] = (), overrides: Sequence[str] = (),
-                   use_defaults: bool = True) -> dict:
-    """Merge the default files, ``config_files`` (in order) and ``key=value`` overrides.
-
-    With the defaults, a parameter that none of them defines (nor a path type's sub-keys,
-    nor the ROS-only ones) is refused with a ConfigError naming it and the closest name.
-    """
-    defaults = load_parameter_files(default_config_files()) if use_defaults else {}
-    merged = load_parameter_files([Path(f) for f in config_files])
-    config = apply_overrides(_merged(defaults, merged), list(overrides))
-    if use_defaults:
-        check_unknown_parameters(config, defaults)
-    return config
-
-
-def _merged(base: Mapping, top: Mapping) -> dict:
-    """Deep merge of two nested parameter mappings (``top`` wins), as several files merge."""
-    out = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in base.items()}
-    for key, value in top.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-            out[key] = _merged(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
-def kpi_settings(config: Mapping) -> KpiSettings:
-    """Validate the ``metrics`` section (see :func:`core.metrics.kpi_settings_from_config`)."""
-    return kpi_settings_from_config(config)
-
-
-def git_revision() -> str:
-    """Return the source tree's git commit (with '-dirty' if modified), or 'unknown'."""
-    root = Path(__file__).resolve().parents[1]
-    try:
-        rev = subprocess.run(['git', '-C', str(root), 'rev-parse', 'HEAD'], check=True,
-                             capture_output=True, text=True, timeout=5).stdout.strip()
-        dirty = subprocess.run(['git', '-C', str(root), 'status', '--porcelain',
-                                '--untracked-files=no'], check=True, capture_output=True,
-                               text=True, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return 'unknown'
-    return rev + ('-dirty' if dirty else '')
-
-
-def desired_path_points(scenario: Scenario) -> np.ndarray:
-    """Points of the path over the part P travels in the run (plus a margin), (M, 3)."""
-    path = scenario.path
-    start = initial_path_parameter(scenario)
-    # P moves at u_r: sample the arc it covers, measured in path parameter units
-    speed = math.sqrt(sum(c * c for c in path.derivatives(start)[1])) or 1.0
-    span = 1.1 * scenario.guidance.reference_speed * scenario.sim.duration / speed
-    stop = min(start + span, path.s_max)
-    return path.sample(np.linspace(start, stop, DESIRED_PATH_POINTS))
-
-
-def run_metadata(scenario: Scenario, controller: str, status: str) -> dict:
-    """Describe a run for its bag (STYLE.md: seed, config and version in every bag)."""
-    return {'package': 'auv_nacfb', 'package_version': __version__,
-            'git_revision': git_revision(), 'controller': controller,
-            'seed': scenario.sim.seed, 'dt_s': scenario.sim.dt,
-            'duration_s': scenario.sim.duration, 'status': status,
-            'config_sha256': config_sha256(scenario.config), 'config': scenario.config,
-            'source': 'auv-nacfb sim (in-process)'}
 
 
 @dataclass(frozen=True)
@@ -179,7 +63,7 @@ def simulate_to_directory(scenario: Scenario, out: str | Path, controller: str |
     from auv_nacfb.bag.writer import write_run_bag
 
     controller = controller or scenario.controller_type
-    settings = kpi_settings(scenario.config)
+    settings = kpi_settings_from_config(scenario.config)
     out = Path(out)
     prepare_out_dir(out, overwrite)
     wall = {}
@@ -188,7 +72,7 @@ def simulate_to_directory(scenario: Scenario, out: str | Path, controller: str |
     wall['simulate'] = time.perf_counter() - t0
     t0 = time.perf_counter()
     metadata = run_metadata(scenario, controller, result.status)
-    write_run_bag(out / 'bag', result.log, desired_path_points(scenario), metadata,
+    write_run_bag(out / 'bag', result.log, scenario.desired_path_points(), metadata,
                   viewer=True)
     (out / 'config.yaml').write_text(
         '# Resolved configuration of this run (ROS 2 parameter file).\n'
@@ -279,7 +163,7 @@ def graph_demo(out: str | Path, controller: str = 'nacfb', figures: bool = True,
     t0 = time.perf_counter()
     bag = read_run_bag(out / 'bag')
     metrics = metrics_document(bag.log, bag.metadata, scenario.vehicle.tau_max,
-                               kpi_settings(config))
+                               kpi_settings_from_config(config))
     metrics['status'] = 'ok' if bag.log.n == scenario.sim.n_steps else (
         f'bag holds {bag.log.n} of {scenario.sim.n_steps} steps')
     wall['read_bag_and_kpis'] = time.perf_counter() - t0

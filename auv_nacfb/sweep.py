@@ -133,27 +133,23 @@ def _flat_kpis(kpi: Mapping) -> dict[str, float | None]:
 
 def execute(spec: RunSpec, out: str, write_bag: bool) -> dict:
     """Run one sweep member (in a worker process) and write its directory."""
+    from auv_nacfb.config import resolve_config
     from auv_nacfb.core.closed_loop import run
-    from auv_nacfb.experiment import (
-        desired_path_points,
-        kpi_settings,
-        metrics_document,
-        resolve_config,
-        run_metadata,
-    )
+    from auv_nacfb.core.metrics import kpi_settings_from_config
+    from auv_nacfb.experiment import metrics_document
+    from auv_nacfb.provenance import run_metadata
     t0 = time.perf_counter()
     config = resolve_config(spec.config_files, spec.overrides)
     scenario = Scenario.from_config(config)
     result = run(scenario)
     run_dir = Path(out) / 'runs' / spec.run_id
     run_dir.mkdir(parents=True, exist_ok=True)
-    metadata = run_metadata(scenario, spec.controller, result.status)
-    metadata['source'] = 'auv-nacfb sweep'
+    metadata = run_metadata(scenario, spec.controller, result.status, source='auv-nacfb sweep')
     if write_bag:
         from auv_nacfb.bag.writer import write_run_bag
-        write_run_bag(run_dir / 'bag', result.log, desired_path_points(scenario), metadata)
+        write_run_bag(run_dir / 'bag', result.log, scenario.desired_path_points(), metadata)
     metrics = metrics_document(result.log, metadata, scenario.vehicle.tau_max,
-                               kpi_settings(config))
+                               kpi_settings_from_config(config))
     metrics['grid_point'] = dict(spec.point)
     (run_dir / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
     return {'run_id': spec.run_id, 'controller': spec.controller, 'seed': spec.seed,
@@ -223,7 +219,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
     """Run every member of a sweep, print progress, write runs.csv and the summary."""
     name, runs, bags = load_sweep(path)
     for spec in runs[:1] + runs[-1:]:  # validate before anything runs or is written
-        from auv_nacfb.experiment import resolve_config
+        from auv_nacfb.config import resolve_config
         Scenario.from_config(resolve_config(spec.config_files, spec.overrides))
     out = Path(out) if out else Path('runs') / 'sweeps' / name
     if (out / 'runs.csv').exists():

@@ -16,15 +16,15 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from auv_nacfb import contract as contract_module
-from auv_nacfb.bag.reader import pitch_yaw_from_quaternion, read_run_bag, read_with_mcap
+from auv_nacfb.bag.reader import read_run_bag, read_with_mcap
 from auv_nacfb.bag.writer import (
     RUN_INFO_KEY,
     RunBagWriter,
-    quaternion_from_pitch_yaw,
     typestore,
     write_run_bag,
 )
 from auv_nacfb.contract import load_contract
+from auv_nacfb.core.frames import quaternion_from_pitch_yaw
 from auv_nacfb.core.runlog import PATH_ERROR_LABELS, STATE_LABELS, RunLog
 
 TELEMETRY_LABELS = ('u_c', 'theta_c', 'psi_c', 'q_c', 'r_c', 'u_cf', 'theta_cf', 'psi_cf',
@@ -97,26 +97,6 @@ def test_round_trip_is_exact(written: tuple[Path, RunLog]) -> None:
                                rtol=0.0, atol=1e-12)
     np.testing.assert_array_equal(run.desired_path, desired_path())
     assert run.metadata == METADATA and run.log.metadata == METADATA
-
-
-def test_quaternion_is_rz_psi_ry_theta() -> None:
-    """The odom quaternion is Rz(psi) Ry(theta) and decodes back to theta, psi."""
-    theta, psi = np.meshgrid(np.linspace(-1.5, 1.5, 13), np.linspace(-3.1, 3.1, 17))
-    x, y, z, w = np.moveaxis(quaternion_from_pitch_yaw(theta, psi), -1, 0)
-    # Rotation matrix of the quaternion against Rz(psi) Ry(theta), element by element.
-    r00 = 1 - 2 * (y * y + z * z)
-    r10 = 2 * (x * y + w * z)
-    r20 = 2 * (x * z - w * y)
-    r21 = 2 * (y * z + w * x)
-    r22 = 1 - 2 * (x * x + y * y)
-    np.testing.assert_allclose(r00, np.cos(psi) * np.cos(theta), atol=1e-14)
-    np.testing.assert_allclose(r10, np.sin(psi) * np.cos(theta), atol=1e-14)
-    np.testing.assert_allclose(r20, -np.sin(theta), atol=1e-14)
-    np.testing.assert_allclose(r21, 0.0, atol=1e-14)
-    np.testing.assert_allclose(r22, np.cos(theta), atol=1e-14)
-    theta_back, psi_back = pitch_yaw_from_quaternion(np.stack((x, y, z, w), axis=-1))
-    np.testing.assert_allclose(theta_back, theta, rtol=0.0, atol=1e-12)
-    np.testing.assert_allclose(psi_back, psi, rtol=0.0, atol=1e-12)
 
 
 def test_counts_agree_across_readers(written: tuple[Path, RunLog]) -> None:

@@ -34,9 +34,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from auv_nacfb.bag.reader import read_run_bag, read_with_mcap
 from auv_nacfb.bag.writer import RUN_INFO_KEY, typestore
-from auv_nacfb.config import config_sha256
+from auv_nacfb.config import config_sha256, default_config_files, resolve_config
 from auv_nacfb.contract import load_contract
-from auv_nacfb.experiment import default_config_files, resolve_config
 from auv_nacfb.launch import clean_fastdds_segments, fastdds_locks_of
 from auv_nacfb.ros.bag_recorder import RECORDER_STATS_KEY, qos_profile
 

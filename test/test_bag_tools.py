@@ -21,14 +21,14 @@ from auv_nacfb.bag.writer import (
     TARGET_MARKER,
     VEHICLE_MARKER,
     RunBagWriter,
-    quaternion_from_pitch_yaw,
     typestore,
-    virtual_target_position,
     write_run_bag,
 )
 from auv_nacfb.contract import load_contract
+from auv_nacfb.core import frames
+from auv_nacfb.core.frames import quaternion_from_pitch_yaw
 from auv_nacfb.core.metrics import KpiSettings, compute_kpis
-from auv_nacfb.core.runlog import PATH_ERROR_LABELS, STATE_LABELS, RunLog
+from auv_nacfb.core.runlog import STATE_LABELS, RunLog
 from auv_nacfb.plots import FIGURE_NAMES
 
 ROWS = 500          # 5 s at 100 Hz: stamps 0, 10 ms, ..., 4.99 s
@@ -42,6 +42,12 @@ METADATA = {'controller': 'nacfb', 'seed': 1, 'status': 'ok', 'config': CONFIG,
 VIEWER = ('/tf', '/tf_static', '/auv/markers', '/auv/trail')
 X, Y, Z = (STATE_LABELS.index(n) for n in 'xyz')
 THETA, PSI = STATE_LABELS.index('theta'), STATE_LABELS.index('psi')
+
+
+def virtual_target_position(state: np.ndarray, error: np.ndarray) -> np.ndarray:
+    """P of each row of a log (frames.virtual_target_position, tested in test_frames)."""
+    return frames.virtual_target_position(state[:, :3], state[:, THETA], state[:, PSI],
+                                          error[:, 0], error[:, 1], error[:, 2])
 
 
 @pytest.fixture(scope='module')
@@ -173,24 +179,6 @@ def test_enu_from_ned_swaps_x_y_and_flips_z() -> None:
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
     np.testing.assert_allclose(rotation @ [1.0, 2.0, 3.0], [2.0, 1.0, -3.0], atol=1e-15)
-
-
-def test_virtual_target_inverts_the_body_axis_errors() -> None:
-    """P from eq (6): errors built as R^T (eta - P) give P back."""
-    rng = np.random.default_rng(5)
-    state = rng.normal(size=(50, len(STATE_LABELS)))
-    state[:, THETA] = rng.uniform(-1.2, 1.2, 50)
-    state[:, PSI] = rng.uniform(-7.0, 7.0, 50)
-    target = rng.normal(scale=20.0, size=(50, 3))
-    error = np.zeros((50, len(PATH_ERROR_LABELS)))
-    for k in range(50):
-        theta, psi = state[k, THETA], state[k, PSI]
-        rz = np.array([[np.cos(psi), -np.sin(psi), 0], [np.sin(psi), np.cos(psi), 0], [0, 0, 1]])
-        ry = np.array([[np.cos(theta), 0, np.sin(theta)], [0, 1, 0],
-                       [-np.sin(theta), 0, np.cos(theta)]])
-        error[k, :3] = (rz @ ry).T @ (state[k, :3] - target[k])
-    np.testing.assert_allclose(virtual_target_position(state, error), target, rtol=0,
-                               atol=1e-12)
 
 
 def test_markers_and_trail_carry_the_run(viewer_bag: tuple[Path, RunLog]) -> None:
@@ -452,7 +440,7 @@ def test_kpis_fall_back_to_defaults_and_reject_a_bad_tau_max(tmp_path: Path,
                                                              capsys: pytest.CaptureFixture
                                                              ) -> None:
     """No config in the bag: package defaults, said so; a malformed tau_max: exit 2."""
-    from auv_nacfb.experiment import resolve_config
+    from auv_nacfb.config import resolve_config
     log = synthetic_log(rows=100)
     bare = write_run_bag(tmp_path / 'bare', log, desired_path(), {'controller': 'smc'})
     info = tools.bag_info(bare)

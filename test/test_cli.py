@@ -8,8 +8,7 @@ import re
 import pytest
 
 from auv_nacfb.cli import EXIT_OK, EXIT_RUN_STOPPED, main
-from auv_nacfb.config import config_sha256
-from auv_nacfb.experiment import resolve_config
+from auv_nacfb.config import config_sha256, resolve_config
 
 FIGURES = ('fig06_path_3d.png', 'fig07_xy.png', 'fig08_xz.png', 'fig09_path_errors.png',
            'fig10_velocities.png', 'fig11_angles.png', 'fig12_nn_estimates.png',

@@ -17,7 +17,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
+from auv_nacfb.config import resolve_config
 from auv_nacfb.core.controllers.base import target_velocity_body
+from auv_nacfb.core.frames import rotation_matrix
 from auv_nacfb.core.guidance import (
     advance_parameter,
     parameter_rate,
@@ -26,8 +28,7 @@ from auv_nacfb.core.guidance import (
 )
 from auv_nacfb.core.integrate import rk4_step
 from auv_nacfb.core.paths import make_path
-from auv_nacfb.core.vehicle import VehicleParams, derivatives, rotation_body_to_world
-from auv_nacfb.experiment import resolve_config
+from auv_nacfb.core.vehicle import VehicleParams, derivatives
 
 PATH_CONFIGS = {
     'spiral': {'type': 'spiral'},
@@ -97,7 +98,7 @@ def test_error_norm_is_the_distance_to_p(path_name, seed):
     assert math.sqrt(err[S] ** 2 + err[E] ** 2 + err[H] ** 2) == pytest.approx(
         np.linalg.norm(position - target), rel=1e-12)
     # and (s, e, h) are the body-axis components
-    rot = rotation_body_to_world(x[3], x[4])
+    rot = rotation_matrix(x[3], x[4])
     np.testing.assert_allclose(err[:3], rot.T @ (position - target), atol=1e-12)
 
 
@@ -213,7 +214,7 @@ def exact_g(theta: float, psi: float, theta_f: float, psi_f: float) -> np.ndarra
     """G = R_b^n^T R_F^n e1: the unit tangent of the path in body axes."""
     tangent = np.array([math.cos(theta_f) * math.cos(psi_f),
                         math.cos(theta_f) * math.sin(psi_f), -math.sin(theta_f)])
-    return rotation_body_to_world(theta, psi).T @ tangent
+    return rotation_matrix(theta, psi).T @ tangent
 
 
 def model_rates(x, err, roll_rate: bool = True) -> np.ndarray:

@@ -13,13 +13,13 @@ import math
 import numpy as np
 import pytest
 
+from auv_nacfb.config import resolve_config
 from auv_nacfb.core.closed_loop import run
 from auv_nacfb.core.controllers import make_controller, nominal_model
 from auv_nacfb.core.controllers.nacfb import NacfbController, NacfbParams
 from auv_nacfb.core.guidance import path_errors
 from auv_nacfb.core.metrics import KpiSettings, compute_kpis
 from auv_nacfb.core.scenario import Scenario
-from auv_nacfb.experiment import resolve_config
 
 OTHER_PATHS = {
     'helix-port': (130.0, [

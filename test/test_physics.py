@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from auv_nacfb.config import resolve_config
 from auv_nacfb.core.closed_loop import run
 from auv_nacfb.core.metrics import course_error
 from auv_nacfb.core.scenario import Scenario
-from auv_nacfb.experiment import resolve_config
 
 
 @pytest.fixture(scope='module')

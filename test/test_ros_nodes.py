@@ -23,15 +23,15 @@ from ros_harness import (
     unique_by_stamp,
 )
 
+from auv_nacfb.config import resolve_config
 from auv_nacfb.contract import load_contract
-from auv_nacfb.core.closed_loop import initial_path_parameter, run
+from auv_nacfb.core.closed_loop import run
 from auv_nacfb.core.controllers import make_controller
 from auv_nacfb.core.disturbance import GaussMarkov
 from auv_nacfb.core.guidance import advance_parameter, path_errors
 from auv_nacfb.core.integrate import rk4_step
 from auv_nacfb.core.scenario import Scenario
 from auv_nacfb.core.vehicle import derivatives, saturate
-from auv_nacfb.experiment import desired_path_points, resolve_config
 from auv_nacfb.ros import conversions as conv
 
 pytestmark = pytest.mark.ros
@@ -133,12 +133,12 @@ def test_path_guidance_answers_odometry_with_the_core_path_errors(ros):
     for endpoint in (odom, errors):
         ros.wait_matched(endpoint, timeout=START_TIMEOUT)
     ros.spin_until(lambda: paths, START_TIMEOUT, 'the latched desired path')
-    np.testing.assert_allclose(conv.points_from_path(paths[0]), desired_path_points(scenario),
+    np.testing.assert_allclose(conv.points_from_path(paths[0]), scenario.desired_path_points(),
                                rtol=0, atol=0)
     assert paths[0].header.frame_id == 'world_ned'
 
     path, u_r = scenario.path, scenario.guidance.reference_speed
-    varpi = initial_path_parameter(scenario)
+    varpi = scenario.initial_path_parameter()
     for k in range(2):
         ros.publish_until([(odom, conv.odometry_from_state(PROBE_STATE, k * DT_NS))],
                           lambda n=k * DT_NS: stamped(errors, error_stamp, n),
@@ -184,7 +184,7 @@ def test_disturbance_generator_publishes_the_batch_gauss_markov_sequence(ros):
 def test_controller_answers_an_odometry_and_path_error_pair_with_the_core_wrench(ros):
     """One (odom, path_error) pair stamped t_0 gives the core controller's first tau."""
     scenario = scenario_of()
-    err = path_errors(scenario.path, initial_path_parameter(scenario), PROBE_STATE,
+    err = path_errors(scenario.path, scenario.initial_path_parameter(), PROBE_STATE,
                       scenario.guidance.reference_speed)
     controller = make_controller(scenario)
     z = controller.initial_state(PROBE_STATE, err)

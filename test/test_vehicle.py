@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from auv_nacfb.config import resolve_config
 from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.core.integrate import rk4_step
 from auv_nacfb.core.vehicle import (
@@ -16,11 +17,9 @@ from auv_nacfb.core.vehicle import (
     Y,
     Z,
     derivatives,
-    rotation_body_to_world,
     saturate,
     unknown_dynamics,
 )
-from auv_nacfb.experiment import resolve_config
 
 SEEDS = (0, 1, 2, 3, 4)
 ZERO_D = np.zeros(5)
@@ -79,17 +78,6 @@ def test_kinematics_rows_are_rz_ry_times_body_velocity(params, seed):
     np.testing.assert_allclose(dx[:3], expected, rtol=1e-12, atol=1e-12)
     assert dx[3] == pytest.approx(x[8], rel=1e-15)
     np.testing.assert_allclose(dx[4], x[9] / math.cos(theta), rtol=1e-12)
-
-
-@pytest.mark.parametrize('seed', SEEDS)
-def test_rotation_body_to_world_is_a_proper_rotation(seed):
-    """R_b^n equals Rz(psi) Ry(theta), is orthonormal and has determinant +1."""
-    rng = np.random.default_rng(seed)
-    theta, psi = rng.uniform(-1.5, 1.5), rng.uniform(-math.pi, math.pi)
-    rot = rotation_body_to_world(theta, psi)
-    np.testing.assert_allclose(rot, rot_z(psi) @ rot_y(theta), atol=1e-15)
-    np.testing.assert_allclose(rot.T @ rot, np.eye(3), atol=1e-14)
-    assert np.linalg.det(rot) == pytest.approx(1.0, abs=1e-14)
 
 
 @pytest.mark.parametrize('seed', SEEDS)

@@ -19,11 +19,11 @@ import pytest
 import yaml
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from auv_nacfb.config import resolve_config
 from auv_nacfb.core.closed_loop import run
 from auv_nacfb.core.integrate import rk4_step
 from auv_nacfb.core.scenario import Scenario
 from auv_nacfb.core.vehicle import derivatives
-from auv_nacfb.experiment import resolve_config
 
 pytestmark = pytest.mark.ros
 

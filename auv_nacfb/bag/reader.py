@@ -33,6 +33,7 @@ from auv_nacfb.bag.writer import (
     wrench_stamped_layout,
 )
 from auv_nacfb.contract import Contract, load_contract
+from auv_nacfb.core.frames import pitch_yaw_from_quaternion
 from auv_nacfb.core.runlog import PATH_ERROR_LABELS, STATE_LABELS, RunLog
 
 _NS_PER_S = 1_000_000_000
@@ -58,26 +59,6 @@ class RunBag:
     desired_path: np.ndarray
     metadata: dict
     topic_counts: dict[str, int]
-
-
-def pitch_yaw_from_quaternion(quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pitch theta and yaw psi of q = Rz(psi) Ry(theta) Rx(phi), in rad.
-
-    Parameters
-    ----------
-    quaternion : np.ndarray
-        (..., 4) as (x, y, z, w).
-
-    Returns
-    -------
-    theta, psi : np.ndarray
-        theta in [-pi/2, pi/2] (atan2 form, accurate near the poles), psi in (-pi, pi].
-    """
-    x, y, z, w = np.moveaxis(np.asarray(quaternion, dtype=float), -1, 0)
-    cos_sin_psi = 2.0 * (w * z + x * y)
-    cos_cos_psi = 1.0 - 2.0 * (y * y + z * z)
-    theta = np.arctan2(2.0 * (w * y - x * z), np.hypot(cos_cos_psi, cos_sin_psi))
-    return theta, np.arctan2(cos_sin_psi, cos_cos_psi)
 
 
 def _bag_error(path: Path, what: str) -> ValueError:

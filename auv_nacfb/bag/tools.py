@@ -32,7 +32,12 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 
 from auv_nacfb.contract import load_contract
 from auv_nacfb.core.errors import ConfigError
-from auv_nacfb.core.metrics import KpiSettings, compute_kpis, format_kpi_table
+from auv_nacfb.core.metrics import (
+    KpiSettings,
+    compute_kpis,
+    format_kpi_table,
+    kpi_settings_from_config,
+)
 from auv_nacfb.core.runlog import TAU_LABELS, RunLog
 
 EXIT_OK = 0
@@ -140,7 +145,7 @@ def kpi_inputs(metadata: Mapping) -> KpiInputs:
     ConfigError
         If the config's ``vehicle.tau_max`` or ``metrics`` section is malformed.
     """
-    from auv_nacfb.experiment import kpi_settings, resolve_config
+    from auv_nacfb.config import resolve_config
     config = metadata.get('config')
     source = "the bag's config"
     if not isinstance(config, Mapping) or 'vehicle' not in config:
@@ -149,7 +154,7 @@ def kpi_inputs(metadata: Mapping) -> KpiInputs:
     if (not isinstance(tau_max, (list, tuple)) or len(tau_max) != 3
             or not all(isinstance(v, (int, float)) and v > 0 for v in tau_max)):
         raise ConfigError('vehicle.tau_max', tau_max, 'must be 3 positive numbers (N, N m, N m)')
-    return KpiInputs(tuple(float(v) for v in tau_max), kpi_settings(config), source)
+    return KpiInputs(tuple(float(v) for v in tau_max), kpi_settings_from_config(config), source)
 
 
 def complete_rows(log: RunLog) -> int:
@@ -634,9 +639,9 @@ def export_bag(path: str | Path, out: str | Path) -> dict[str, int]:
         _decode_odometry,
         _decode_wrench,
         _desired_path,
-        pitch_yaw_from_quaternion,
     )
     from auv_nacfb.bag.writer import typestore
+    from auv_nacfb.core.frames import pitch_yaw_from_quaternion
 
     bag = resolve_bag_path(path)
     out = Path(out)

@@ -60,6 +60,7 @@ from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
 from auv_nacfb.contract import Contract, TopicSpec, load_contract
+from auv_nacfb.core.frames import quaternion_from_pitch_yaw, virtual_target_position
 from auv_nacfb.core.runlog import (
     DISTURBANCE_LABELS,
     PATH_ERROR_LABELS,
@@ -379,34 +380,6 @@ class PathLayouts:
         return head.tobytes() + bytes(elements[:self.elements_size(count)])
 
 
-def virtual_target_position(state: np.ndarray, path_error: np.ndarray) -> np.ndarray:
-    """Position of the virtual target P from the state and the path errors, m (NED).
-
-    Eq (6) solved for P: ``[s, e, h] = R_b^n(theta, psi)^T (eta - P)`` with
-    ``R_b^n = Rz(psi) Ry(theta)``, so ``P = eta - R_b^n [s, e, h]``.
-
-    Parameters
-    ----------
-    state : np.ndarray
-        (K, 10) rows of the state, :data:`~auv_nacfb.core.runlog.STATE_LABELS` order.
-    path_error : np.ndarray
-        (K, 11) rows of the path errors, :data:`~auv_nacfb.core.runlog.PATH_ERROR_LABELS`.
-
-    Returns
-    -------
-    np.ndarray
-        (K, 3) x, y, z of P.
-    """
-    ix = {label: i for i, label in enumerate(STATE_LABELS)}
-    theta, psi = state[:, ix['theta']], state[:, ix['psi']]
-    s, e, h = (path_error[:, PATH_ERROR_LABELS.index(name)] for name in ('s', 'e', 'h'))
-    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
-    horizontal = ct * s + st * h
-    offset = np.column_stack((cp * horizontal - sp * e, sp * horizontal + cp * e,
-                              -st * s + ct * h))
-    return state[:, [ix['x'], ix['y'], ix['z']]] - offset
-
-
 def odometry_layout(frame_id: str, child_frame_id: str) -> CdrLayout:
     """Build the Odometry layout, zero covariances; slots pose (x y z qx qy qz qw), twist (6)."""
     return (CdrLayout().stamp(frame_id).string(child_frame_id).slot('pose', '<f8', 7)
@@ -423,19 +396,6 @@ def float64_multi_array_layout(labels: Sequence[str]) -> CdrLayout:
     n = len(labels)
     return (CdrLayout().uint32(1).string(','.join(labels)).uint32(n).uint32(n).uint32(0)
             .uint32(n).slot('data', '<f8', n))
-
-
-def quaternion_from_pitch_yaw(theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
-    """Return the quaternion of q = Rz(psi) Ry(theta) (roll 0), body -> world.
-
-    Returns
-    -------
-    np.ndarray
-        (..., 4) as (x, y, z, w), the geometry_msgs/Quaternion field order.
-    """
-    ct, st = np.cos(0.5 * theta), np.sin(0.5 * theta)
-    cp, sp = np.cos(0.5 * psi), np.sin(0.5 * psi)
-    return np.stack((-sp * st, cp * st, sp * ct, cp * ct), axis=-1)
 
 
 def stamps_ns(t: np.ndarray) -> np.ndarray:
@@ -655,7 +615,11 @@ class RunBagWriter:
         }
         extra: dict[int, list[tuple[Any, bytes]]] = {}
         if self._viewer is not None:
-            target = virtual_target_position(state, np.asarray(log.path_error[rows], dtype=float))
+            errors = np.asarray(log.path_error[rows], dtype=float)
+            s_e_h = (errors[:, PATH_ERROR_LABELS.index(name)] for name in ('s', 'e', 'h'))
+            target = virtual_target_position(state[:, [ix['x'], ix['y'], ix['z']]],
+                                             state[:, ix['theta']], state[:, ix['psi']],
+                                             *s_e_h)
             for key, row, raw in self._viewer.messages(ns, pose, target):
                 extra.setdefault(row, []).append((self._connections[key], raw))
         write = self._writer.write

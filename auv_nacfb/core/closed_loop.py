@@ -48,14 +48,6 @@ def stop_reason(x: list[float], t: float, max_abs_pitch: float) -> str | None:
     return None
 
 
-def initial_path_parameter(scenario: Scenario) -> float:
-    """Where P starts: the configured parameter, or the path point nearest the vehicle."""
-    start = scenario.guidance.initial_parameter
-    if start is None:
-        return scenario.path.nearest_parameter(np.asarray(scenario.sim.initial_state[:3]))
-    return min(max(start, scenario.path.s_min), scenario.path.s_max)
-
-
 def run(scenario: Scenario, controller_name: str | None = None) -> RunResult:
     """Simulate the scenario in-process and return the preallocated, filled log."""
     sim = scenario.sim
@@ -69,7 +61,7 @@ def run(scenario: Scenario, controller_name: str | None = None) -> RunResult:
     tau_max = np.asarray(vehicle.tau_max)
     path = scenario.path
     u_r = scenario.guidance.reference_speed
-    varpi = initial_path_parameter(scenario)
+    varpi = scenario.initial_path_parameter()
     x = np.array(sim.initial_state, dtype=float)
     xl = x.tolist()
     err = path_errors(path, varpi, xl, u_r)

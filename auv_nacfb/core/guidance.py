@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from auv_nacfb.core.frames import world_to_body
 from auv_nacfb.core.paths import Path
 
 TWO_PI = 2.0 * math.pi
@@ -83,11 +84,7 @@ def path_errors(path: Path, varpi: float, x: Sequence[float], u_r: float) -> tup
         theta_f_dot = 0.0
         psi_f_dot = 0.0
     # eq (6): body-axis components of eta - eta_d, R_b^n = Rz(psi) Ry(theta)
-    ex, ey, ez = px - xd, py - yd, pz - zd
-    ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
-    horizontal = cp * ex + sp * ey
-    s = ct * horizontal - st * ez
-    e = -sp * ex + cp * ey
-    h = st * horizontal + ct * ez
+    s, e, h = world_to_body(math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi),
+                            px - xd, py - yd, pz - zd)
     return (s, e, h, theta - theta_f, wrap_angle(psi - psi_f), theta_f, psi_f,
             theta_f_dot, psi_f_dot, u_r_eff, varpi)

@@ -10,6 +10,7 @@ import numpy as np
 
 from auv_nacfb.core import validate as cv
 from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.core.frames import body_to_world
 from auv_nacfb.core.runlog import TAU_LABELS, RunLog
 
 ERROR_LABELS = ('s', 'e', 'h', 'theta_e', 'psi_e')
@@ -60,9 +61,8 @@ def course_error(log: RunLog) -> np.ndarray:
     """
     theta, psi = log.column('theta'), log.column('psi')
     u, v, w = log.column('u'), log.column('v'), log.column('w')
-    ct, st, cp, sp = np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
-    x_dot = u * ct * cp - v * sp + w * st * cp
-    y_dot = u * ct * sp + v * cp + w * st * sp
+    x_dot, y_dot, _ = body_to_world(np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi),
+                                    u, v, w)
     diff = np.arctan2(y_dot, x_dot) - log.column('psi_f')
     return (diff + math.pi) % (2.0 * math.pi) - math.pi
 

@@ -646,6 +646,25 @@ class WaypointPath(Path):
             'points': list(self.points), 'boundary': self.boundary}}
 
 
+#: Points of the desired path written to the bag, published for viewers and drawn in the
+#: figures.
+DESIRED_PATH_POINTS = 2000
+
+
+def desired_path_points(path: Path, start: float, reference_speed: float, duration: float,
+                        count: int = DESIRED_PATH_POINTS) -> np.ndarray:
+    """Points of ``path`` over the part a target P travels in a run, plus 10 %, (count, 3).
+
+    P starts at parameter ``start`` and moves at ``reference_speed`` (m/s) for
+    ``duration`` (s); the arc is converted to parameter units with |p'(start)| and clipped
+    to the end of a finite path.
+    """
+    speed = math.sqrt(sum(c * c for c in path.derivatives(start)[1])) or 1.0
+    span = 1.1 * reference_speed * duration / speed
+    stop = min(start + span, path.s_max)
+    return path.sample(np.linspace(start, stop, count))
+
+
 _PATH_CLASSES: dict[str, type[Path]] = {
     'spiral': SpiralPath,
     'helix': HelixPath,

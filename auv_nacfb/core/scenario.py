@@ -6,10 +6,12 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import numpy as np
+
 from auv_nacfb.core import validate as cv
 from auv_nacfb.core.disturbance import DisturbanceParams
 from auv_nacfb.core.errors import ConfigError
-from auv_nacfb.core.paths import Path, make_path
+from auv_nacfb.core.paths import Path, desired_path_points, make_path
 from auv_nacfb.core.vehicle import N_STATE, VehicleParams
 
 CONTROLLER_TYPES = ('nacfb', 'smc', 'backstepping')
@@ -104,3 +106,15 @@ class Scenario:
         from auv_nacfb.core.controllers import make_controller  # validates the gains now
         make_controller(scenario)
         return scenario
+
+    def initial_path_parameter(self) -> float:
+        """Where P starts: the configured parameter, or the path point nearest the vehicle."""
+        start = self.guidance.initial_parameter
+        if start is None:
+            return self.path.nearest_parameter(np.asarray(self.sim.initial_state[:3]))
+        return min(max(start, self.path.s_min), self.path.s_max)
+
+    def desired_path_points(self) -> np.ndarray:
+        """Return the desired path over the part P travels in the run (bag, viewers, plots)."""
+        return desired_path_points(self.path, self.initial_path_parameter(),
+                                   self.guidance.reference_speed, self.sim.duration)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.core.frames import body_to_world
 from auv_nacfb.core.validate import number as _number
 from auv_nacfb.core.validate import vector as _vector
 
@@ -120,11 +121,10 @@ def derivatives(t: float, x: np.ndarray, tau: np.ndarray, d: np.ndarray,
     f_w = lin[2] * w + quad[2] * abs(w) * w + cub[2] * w * w * w
     f_q = lin[3] * q + quad[3] * abs(q) * q + cub[3] * q * q * q
     f_r = lin[4] * r + quad[4] * abs(r) * r + cub[4] * r * r * r
+    x_dot, y_dot, z_dot = body_to_world(ct, st, cp, sp, u, v, w)
     return np.array((
         # eq (3): kinematics, (x, y, z) = Rz(psi) Ry(theta) (u, v, w)
-        u * ct * cp - v * sp + w * st * cp,
-        u * ct * sp + v * cp + w * st * sp,
-        -u * st + w * ct,
+        x_dot, y_dot, z_dot,
         q,
         r / ct,
         # eq (4): dynamics
@@ -135,10 +135,3 @@ def derivatives(t: float, x: np.ndarray, tau: np.ndarray, d: np.ndarray,
         ((p.m11 - p.m22) * u * v + tau_r - d_r) / p.m66 - f_r,
     ))
 
-
-def rotation_body_to_world(theta: float, psi: float) -> np.ndarray:
-    """R_b^n = Rz(psi) Ry(theta), the rotation from body FRD to NED axes (roll = 0)."""
-    ct, st, cp, sp = math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
-    return np.array(((cp * ct, -sp, cp * st),
-                     (sp * ct, cp, sp * st),
-                     (-st, 0.0, ct)))

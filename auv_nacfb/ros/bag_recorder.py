@@ -18,7 +18,7 @@ writer of :mod:`auv_nacfb.bag.writer` (a killed recorder loses at most the open 
   Scenario` from its own parameters (it is started with the same ``--params-file`` set
   and ``-p`` overrides as the other nodes; every parameter is declared from the overrides
   and :func:`~auv_nacfb.config.unflatten` gives the configuration tree), publishes
-  :func:`~auv_nacfb.experiment.run_metadata` as JSON on ``/auv/run_info`` (latched),
+  :func:`~auv_nacfb.provenance.run_metadata` as JSON on ``/auv/run_info`` (latched),
   writes it into the bag before the first message and into ``metadata.yaml``
   custom_data. An invalid configuration or bag path: one error line, exit code 2.
 * SIGINT/SIGTERM: the messages still queued are taken (until none came for 0.2 s), then
@@ -527,14 +527,14 @@ class BagRecorder(Node):
 
     def _run_metadata(self) -> dict:
         from auv_nacfb.core.scenario import Scenario
-        from auv_nacfb.experiment import run_metadata
+        from auv_nacfb.provenance import run_metadata
         try:
             scenario = self._scenario = Scenario.from_config(self.configuration())
         except ConfigError as exc:
             raise RecorderError(f'{exc} (the recorder needs the run configuration: start it '
                                 'with the same --params-file set as the other nodes)') from None
-        metadata = run_metadata(scenario, scenario.controller_type, status='live')
-        metadata['source'] = 'bag_recorder (ROS 2 node graph)'
+        metadata = run_metadata(scenario, scenario.controller_type, status='live',
+                                source='bag_recorder (ROS 2 node graph)')
         metadata['recorder'] = {'node': self.get_fully_qualified_name(),
                                 'bag_path': str(self.bag_path)}
         return metadata

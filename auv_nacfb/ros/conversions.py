@@ -28,9 +28,8 @@ from rclpy.subscription import Subscription
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from auv_nacfb.bag.reader import pitch_yaw_from_quaternion
-from auv_nacfb.bag.writer import quaternion_from_pitch_yaw
 from auv_nacfb.contract import TopicSpec, load_contract
+from auv_nacfb.core.frames import pitch_yaw_from_quaternion, quaternion_from_pitch_yaw
 
 NS_PER_S = 1_000_000_000
 

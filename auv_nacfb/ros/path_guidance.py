@@ -15,10 +15,8 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
-from auv_nacfb.core.closed_loop import initial_path_parameter
 from auv_nacfb.core.guidance import advance_parameter, path_errors
 from auv_nacfb.core.scenario import Scenario
-from auv_nacfb.experiment import desired_path_points
 from auv_nacfb.ros import conversions as conv
 from auv_nacfb.ros import params
 
@@ -39,7 +37,7 @@ class PathGuidance(Node):
         params.guard_runtime_changes(self, validate)
         self.lockstep = settings.mode == 'lockstep'
         self.step_ns = round(self.scenario.sim.dt * conv.NS_PER_S)
-        self.varpi = initial_path_parameter(self.scenario)
+        self.varpi = self.scenario.initial_path_parameter()
         self.last_ns: int | None = 0 if self.lockstep else None
         self.answered = 0
         self.repeated = 0
@@ -49,7 +47,7 @@ class PathGuidance(Node):
         self.path_pub = conv.publisher(self, 'desired_path')
         conv.subscription(self, 'odom', self.on_odom)
         stamp = 0 if self.lockstep else self.get_clock().now().nanoseconds
-        self.path_pub.publish(conv.path_message(desired_path_points(self.scenario), stamp))
+        self.path_pub.publish(conv.path_message(self.scenario.desired_path_points(), stamp))
 
     def advance_to(self, ns: int) -> None:
         """Move P from the last stamp to ``ns``: whole steps of sim.dt, then the remainder."""
