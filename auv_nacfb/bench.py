@@ -13,7 +13,8 @@ from collections.abc import Sequence
 
 from auv_nacfb.config import resolve_config
 from auv_nacfb.core.closed_loop import run
-from auv_nacfb.core.scenario import CONTROLLER_TYPES, Scenario
+from auv_nacfb.core.controllers import CONTROLLER_TYPES
+from auv_nacfb.core.scenario import Scenario
 
 #: Issue target: 200 s of the paper's scenario in <= 2 s wall, in-process.
 TARGET_S = 2.0

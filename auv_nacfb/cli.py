@@ -8,8 +8,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from auv_nacfb import __version__
+from auv_nacfb.core.controllers import CONTROLLER_TYPES
 from auv_nacfb.core.errors import ConfigError
-from auv_nacfb.core.scenario import CONTROLLER_TYPES
 
 EXIT_OK = 0
 EXIT_USAGE = 2        # argparse's own code for bad arguments

@@ -388,10 +388,8 @@ def find_share_file(relative: str) -> pathlib.Path:
 #: The configuration every run starts from; user files and overrides go on top.
 DEFAULT_CONFIG_FILES = ('config/vehicle.yaml', 'config/controllers.yaml',
                         'config/paper_spiral.yaml')
-#: Parameters read outside the default files' tree: by the ROS nodes (docs/ros_graph.md)
-#: and the KPI settings (core.metrics), with their defaults when absent.
-EXTRA_KNOWN_PARAMETERS = ('controller_type', 'use_sim_time', 'metrics.convergence_radius',
-                          'metrics.steady_window')
+#: Parameters read by the ROS nodes only (docs/ros_graph.md), absent from the default files.
+EXTRA_KNOWN_PARAMETERS = ('controller_type', 'use_sim_time')
 EXTRA_KNOWN_PREFIXES = ('bag.', 'qos_overrides.')
 
 
@@ -403,14 +401,13 @@ def default_config_files() -> list[pathlib.Path]:
 def known_parameters(defaults: Mapping) -> set[str]:
     """Return every parameter name a configuration may hold.
 
-    The defaults' own names, each path type's sub-keys (``path.helix.radius``, ...) and the
-    parameters read outside the core.
+    The core's declarations (``core.scenario.PARAMETERS``: every section, each path type's
+    and each controller's sub-keys), the defaults' own names (the node-only ``sim.mode``,
+    ...) and the parameters read outside the core.
     """
-    from auv_nacfb.core.paths import DEFAULTS as PATH_DEFAULTS
+    from auv_nacfb.core.scenario import PARAMETERS
 
-    names = set(flatten(defaults)) | set(EXTRA_KNOWN_PARAMETERS)
-    names |= {f'path.{kind}.{key}' for kind, keys in PATH_DEFAULTS.items() for key in keys}
-    return names
+    return set(PARAMETERS) | set(flatten(defaults)) | set(EXTRA_KNOWN_PARAMETERS)
 
 
 def check_unknown_parameters(config: Mapping, defaults: Mapping) -> None:

@@ -36,8 +36,9 @@ from pathlib import Path
 import yaml
 
 from auv_nacfb.core import validate as cv
+from auv_nacfb.core.controllers import CONTROLLER_TYPES
 from auv_nacfb.core.errors import ConfigError
-from auv_nacfb.core.scenario import CONTROLLER_TYPES, Scenario
+from auv_nacfb.core.scenario import Scenario
 
 #: KPIs summarised per group: (name in runs.csv, how 'worst' is taken).
 SUMMARY_KPIS = (

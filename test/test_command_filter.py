@@ -26,7 +26,7 @@ def simulate(filt: CommandFilter, commands, start: float = 0.0) -> np.ndarray:
     out = np.empty((len(commands) + 1, 2))
     out[0] = state[0]
     for k, command in enumerate(commands):
-        state = filt.step(state, np.array([command]))
+        state = filt.step(state, [float(command)])
         out[k + 1] = state[0]
     return out
 
@@ -128,7 +128,7 @@ def test_outputs_acceleration_is_the_filter_ode(limits, x, xd, command):
     filt = make_filter(zeta, **limits)
     lower, upper = limits.get('lower', -INF), limits.get('upper', INF)
     rate = limits.get('rate', INF)
-    value, speed, accel = filt.outputs(np.array([[x, xd]]), np.array([command]))
+    value, speed, accel = filt.outputs([[x, xd]], [command])
     target = min(max(command, lower), upper)
     rate_cmd = min(max(OMEGA_N / (2 * zeta) * (target - x), -rate), rate)
     np.testing.assert_allclose(accel, [2 * zeta * OMEGA_N * (rate_cmd - xd)], rtol=1e-12)
@@ -161,15 +161,12 @@ def test_channels_are_independent_and_step_does_not_mutate_the_state():
                       lower=np.array([0.0, -0.5, -INF]), upper=np.array([2.0, 0.5, INF]),
                       rate_limit=np.array([INF, 0.3, INF]))
     filt = CommandFilter(spec, 0.01)
-    state = np.array([[1.0, 0.1], [0.0, -0.2], [0.3, 0.0]])
-    command = np.array([3.0, 0.4, -1.0])
-    before = state.copy()
+    state = [[1.0, 0.1], [0.0, -0.2], [0.3, 0.0]]
+    command = [3.0, 0.4, -1.0]
+    before = [list(pair) for pair in state]
     new = filt.step(state, command)
-    np.testing.assert_array_equal(state, before)
+    assert state == before
     for i in range(3):
         single = make_filter(spec.zeta[i], spec.omega_n[i], spec.lower[i], spec.upper[i],
                              spec.rate_limit[i])
-        np.testing.assert_allclose(new[i], single.step(state[i:i + 1], command[i:i + 1])[0],
-                                   rtol=1e-14)
-    np.testing.assert_allclose(np.array(filt.step_list(state.tolist(), command.tolist())), new,
-                               rtol=0, atol=0)
+        assert new[i] == single.step(state[i:i + 1], command[i:i + 1])[0]

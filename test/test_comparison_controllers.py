@@ -10,7 +10,6 @@ import pytest
 
 from auv_nacfb.config import load_parameter_files
 from auv_nacfb.core.closed_loop import run
-from auv_nacfb.core.controllers import make_controller
 from auv_nacfb.core.controllers.backstepping import (
     coupling_vector_rates,
     error_rates,
@@ -58,7 +57,7 @@ def exact_model(base: dict, name: str, **overrides: object) -> Scenario:
 def test_step_returns_finite_tau_and_labelled_telemetry(base_config, name):
     """A step gives 3 finite torques and one finite telemetry value per label."""
     sc = scenario(base_config, name)
-    controller = make_controller(sc)
+    controller = sc.make_controller()
     x = list(sc.sim.initial_state)
     err = path_errors(sc.path, 0.0, x, sc.guidance.reference_speed)
     z = controller.initial_state(x, err)
@@ -178,7 +177,7 @@ def test_backstepping_analytic_derivatives_match_the_flow(base_config, exact, so
         'vehicle__tau_max': [1e7, 1e7, 1e7],
         'controller__backstepping__limits__qr_limits': [1e3, 1e3]}
     sc = build(base_config, 'backstepping', sim__duration=45.0, **unlimited)
-    controller = make_controller(sc)
+    controller = sc.make_controller()
     labels = controller.telemetry_labels
     pairs = [('theta_c', 'theta_c_dot'), ('psi_c', 'psi_c_dot'), ('u_c', 'u_cf_dot')]
     if exact:

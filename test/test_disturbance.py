@@ -79,7 +79,7 @@ def test_sequence_equals_stepping_one_draw_per_step(dt):
     n = 500
     batch = process.sequence(np.random.default_rng(42), n)
     rng = np.random.default_rng(42)
-    d = process.initial(rng)
+    d = np.zeros(5)
     stepped = np.empty((n, 5))
     for k in range(n):
         stepped[k] = d

@@ -15,8 +15,7 @@ import pytest
 
 from auv_nacfb.config import resolve_config
 from auv_nacfb.core.closed_loop import run
-from auv_nacfb.core.controllers import make_controller, nominal_model
-from auv_nacfb.core.controllers.nacfb import NacfbController, NacfbParams
+from auv_nacfb.core.controllers.nacfb import NacfbController
 from auv_nacfb.core.guidance import path_errors
 from auv_nacfb.core.metrics import KpiSettings, compute_kpis
 from auv_nacfb.core.scenario import Scenario
@@ -120,7 +119,7 @@ def test_filter_magnitude_limits_hold_in_telemetry(case, paper_scenario, paper_r
     """u_cf stays in u_limits and |theta_cf| <= theta_limit (up to the filter overshoot)."""
     scenario, result = ((paper_scenario, paper_run) if case == 'paper' else deep_start_run)
     assert result.status == 'ok'
-    filt = scenario.controller_config['nacfb']['filter']
+    filt = scenario.config['controller']['nacfb']['filter']
     log = result.log
     u_cf, theta_cf = log.column('u_cf'), log.column('theta_cf')
     low, high = filt['u_limits']
@@ -157,11 +156,11 @@ def test_pitch_guard_stops_a_steep_dive():
 def test_nacfb_does_not_read_the_damping_or_restoring_model(field, factor):
     """A nominal model with absurd (x100, NaN) f_k, restoring or m22/m33 gives the same tau."""
     scenario = scenario_for()
-    nominal = nominal_model(scenario)
+    nominal = scenario.controller.nominal_model(scenario.vehicle)
     value = getattr(nominal, field)
     absurd = (tuple(c * factor for c in value) if isinstance(value, tuple)
               else value * factor)
-    params = NacfbParams.from_config(scenario.controller_config['nacfb'])
+    params = scenario.controller.params['nacfb']
     reference = NacfbController(params, nominal, scenario.sim.dt)
     other = NacfbController(params, dataclasses.replace(nominal, **{field: absurd}),
                             scenario.sim.dt)
@@ -185,8 +184,8 @@ def test_nacfb_closed_loop_ignores_the_nominal_damping_scale():
 def test_nacfb_uses_the_nominal_inertia():
     """The inertias m11, m55, m66 are part of its model: scaling them changes tau."""
     scenario = scenario_for()
-    nominal = nominal_model(scenario)
-    params = NacfbParams.from_config(scenario.controller_config['nacfb'])
+    nominal = scenario.controller.nominal_model(scenario.vehicle)
+    params = scenario.controller.params['nacfb']
     heavier = dataclasses.replace(nominal, m11=2 * nominal.m11, m55=2 * nominal.m55,
                                   m66=2 * nominal.m66)
     x, err = first_step_inputs(scenario)
@@ -202,7 +201,7 @@ def test_nacfb_uses_the_nominal_inertia():
 def test_step_does_not_mutate_the_controller_state():
     """step(z) twice from the same z gives the same result, and z is unchanged."""
     scenario = scenario_for()
-    ctrl = make_controller(scenario)
+    ctrl = scenario.make_controller()
     x, err = first_step_inputs(scenario)
     z = ctrl.initial_state(x, err)
     z, _, _ = ctrl.step(z, x, err)  # non-trivial state: filters, alpha, weights moved

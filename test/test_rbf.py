@@ -9,6 +9,7 @@ from scipy.optimize import brentq, minimize_scalar
 from auv_nacfb.core.integrate import rk4_step
 from auv_nacfb.core.rbf import (
     TANH_BOUND,
+    RBFBank,
     RBFNetwork,
     adapt_bound,
     adapt_weights,
@@ -155,3 +156,26 @@ def test_bound_adaptation_settles_at_eta0_plus_error_over_kappa(error, kappa, et
     for k in range(2000):
         eta = rk4_step(rate, k * 0.01, eta, 0.01)
     assert eta[0] == pytest.approx(equilibrium, rel=1e-9)
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_bank_rows_are_each_networks_basis_bit_for_bit(seed):
+    """RBFBank (what NACFB runs) equals RBFNetwork.basis of each network, exactly."""
+    rng = np.random.default_rng(seed)
+    centres = PAPER_CENTRES
+    widths = np.full(len(centres), PAPER_WIDTH)
+    nets = tuple(RBFNetwork(centres, widths, p) for p in (6, 5, 4))
+    bank = RBFBank(nets)
+    for _ in range(20):
+        inputs = tuple(tuple(rng.normal(scale=3.0, size=net.n_inputs).tolist()) for net in nets)
+        rows = bank.basis(inputs)
+        for i, net in enumerate(nets):
+            np.testing.assert_array_equal(rows[i], net.basis(inputs[i]))
+
+
+def test_bank_refuses_networks_with_other_nodes():
+    """The bank's shared-node shortcut is only right for networks with the same nodes."""
+    a = RBFNetwork(np.array([0.0, 1.0]), np.array([1.0, 1.0]), 3)
+    b = RBFNetwork(np.array([0.0, 2.0]), np.array([1.0, 1.0]), 3)
+    with pytest.raises(ValueError, match='share centres and widths'):
+        RBFBank((a, b))

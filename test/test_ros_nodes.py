@@ -26,7 +26,6 @@ from ros_harness import (
 from auv_nacfb.config import resolve_config
 from auv_nacfb.contract import load_contract
 from auv_nacfb.core.closed_loop import run
-from auv_nacfb.core.controllers import make_controller
 from auv_nacfb.core.disturbance import GaussMarkov
 from auv_nacfb.core.guidance import advance_parameter, path_errors
 from auv_nacfb.core.integrate import rk4_step
@@ -186,7 +185,7 @@ def test_controller_answers_an_odometry_and_path_error_pair_with_the_core_wrench
     scenario = scenario_of()
     err = path_errors(scenario.path, scenario.initial_path_parameter(), PROBE_STATE,
                       scenario.guidance.reference_speed)
-    controller = make_controller(scenario)
+    controller = scenario.make_controller()
     z = controller.initial_state(PROBE_STATE, err)
     _, tau, telemetry = controller.step(z, PROBE_STATE, err)
 

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from auv_nacfb.core.controllers import make_controller
 from auv_nacfb.core.disturbance import GaussMarkov
 from auv_nacfb.core.guidance import advance_parameter, path_errors
 from auv_nacfb.core.integrate import rk4_step
@@ -51,7 +50,7 @@ def stop_reason(x: list[float], t: float, max_abs_pitch: float) -> str | None:
 def run(scenario: Scenario, controller_name: str | None = None) -> RunResult:
     """Simulate the scenario in-process and return the preallocated, filled log."""
     sim = scenario.sim
-    controller = make_controller(scenario, controller_name)
+    controller = scenario.make_controller(controller_name)
     n = sim.n_steps
     dt = sim.dt
     log = RunLog.allocate(n, controller.telemetry_labels)

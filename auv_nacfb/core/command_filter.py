@@ -20,10 +20,57 @@ filter (matrix exponential); a channel on its rate limit follows the exact solut
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
+
+from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.core.validate import Param, declare
+
+INF = math.inf
+
+#: Magnitude limits of the virtual commands (``<controller>.filter`` / ``.limits``).
+COMMAND_LIMIT_PARAMETERS = declare(
+    Param('u_limits', 'double[]', 'm/s', '[min, max] of the surge command u_c', length=2),
+    Param('theta_limit', 'double', 'rad', '|theta_c| limit', low=0.0, high=math.pi / 2,
+          low_open=True, high_open=True),
+    Param('qr_limits', 'double[]', 'rad/s', '|q_c|, |r_c| limits', low=0.0, low_open=True,
+          length=2),
+)
+#: A controller's command filter (``<controller>.filter``): eq (16) and the limits.
+FILTER_PARAMETERS = declare(
+    Param('omega_n', 'double', 'rad/s', 'command filter bandwidth, eq (16)', low=0.0,
+          low_open=True),
+    Param('zeta', 'double', '', 'command filter damping, eq (16)', low=0.0, high=1.0,
+          low_open=True),
+) | COMMAND_LIMIT_PARAMETERS
+
+
+def read_u_limits(sec: Mapping, prefix: str) -> tuple[float, float]:
+    """Read ``u_limits`` = [min, max] with min < max."""
+    u_lim = COMMAND_LIMIT_PARAMETERS['u_limits'].read(sec, prefix)
+    if not u_lim[0] < u_lim[1]:
+        raise ConfigError(f'{prefix}.u_limits', list(u_lim), 'must be [min, max], min < max')
+    return u_lim
+
+
+@dataclass(frozen=True)
+class CommandLimits:
+    """Magnitude limits on the virtual commands (the backstepping controller's, unfiltered)."""
+
+    u_limits: tuple[float, float]      # m/s, [min, max] of u_c
+    theta_limit: float                 # rad, |theta_c| <= theta_limit
+    rate_limits: tuple[float, float]   # rad/s, |q_c| <= q_max, |r_c| <= r_max
+
+    @classmethod
+    def from_config(cls, sec: Mapping, prefix: str) -> CommandLimits:
+        """Validate ``<controller>.limits`` (:data:`COMMAND_LIMIT_PARAMETERS`)."""
+        p = COMMAND_LIMIT_PARAMETERS
+        return cls(u_limits=read_u_limits(sec, prefix),
+                   theta_limit=p['theta_limit'].read(sec, prefix),
+                   rate_limits=p['qr_limits'].read(sec, prefix))
 
 
 @dataclass(frozen=True)
@@ -48,7 +95,7 @@ class FilterSpec:
 class CommandFilter:
     """An n-channel command filter discretised for a fixed step ``dt``.
 
-    The filter's state is an (n, 2) array [[x_cf, x_cf_dot], ...] owned by the caller.
+    The filter's state is a list [[x_cf, x_cf_dot], ...] (n pairs) owned by the caller.
     """
 
     def __init__(self, spec: FilterSpec, dt: float) -> None:
@@ -75,20 +122,18 @@ class CommandFilter:
         self._upper = spec.upper.astype(float).tolist()
         self._two_zw = (2.0 * spec.zeta * spec.omega_n).tolist()
 
-    def initial_state(self, value: np.ndarray) -> np.ndarray:
+    def initial_state(self, value: np.ndarray) -> list[list[float]]:
         """Filter state at rest on ``value`` (clipped to the magnitude limits)."""
         state = np.zeros((len(self.spec.omega_n), 2))
         state[:, 0] = np.clip(value, self.spec.lower, self.spec.upper)
-        return state
+        return state.tolist()
 
-    def outputs(self, state: np.ndarray, command: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(x_cf, x_cf_dot, x_cf_ddot) at the start of the step for the held ``command``."""
-        value, rate, accel = self.outputs_list(state.tolist(), command.tolist())
-        return np.array(value), np.array(rate), np.array(accel)
+    def outputs(self, state: list, command: list) -> tuple[list, list, list]:
+        """(x_cf, x_cf_dot, x_cf_ddot) at the start of the step for the held ``command``.
 
-    def outputs_list(self, state: list, command: list) -> tuple[list, list, list]:
-        """:meth:`outputs` on Python lists (the controllers' hot path: n is 2 or 3)."""
+        ``state`` is [[x_cf, x_cf_dot], ...] and ``command`` [x_c, ...], Python lists: the
+        controllers' hot path works on plain floats (n is 2 or 3).
+        """
         value, rate, accel = [], [], []
         for i, ((x, xd), xc) in enumerate(zip(state, command, strict=True)):
             target = min(max(xc, self._lower[i]), self._upper[i])
@@ -99,12 +144,11 @@ class CommandFilter:
             accel.append(self._two_zw[i] * (rate_cmd - xd))
         return value, rate, accel
 
-    def step(self, state: np.ndarray, command: np.ndarray) -> np.ndarray:
-        """Filter state after one step of length ``dt`` with ``command`` held (new array)."""
-        return np.array(self.step_list(state.tolist(), command.tolist()))
+    def step(self, state: list, command: list) -> list:
+        """Filter state [[x_cf, x_cf_dot], ...] after one step of ``dt`` with ``command`` held.
 
-    def step_list(self, state: list, command: list) -> list:
-        """:meth:`step` on Python lists: [[x_cf, x_cf_dot], ...] after one step."""
+        A new list; ``state`` is not modified.
+        """
         out = []
         for i, ((x, xd), xc) in enumerate(zip(state, command, strict=True)):
             target = min(max(xc, self._lower[i]), self._upper[i])
@@ -121,6 +165,43 @@ class CommandFilter:
                 g0, g1 = self._gamma_l[i]
                 out.append([p00 * x + p01 * xd + g0 * target, p10 * x + p11 * xd + g1 * target])
         return out
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Command filter of a controller: eq (16) and the magnitude limits (section V)."""
+
+    omega_n: float
+    zeta: float
+    u_limits: tuple[float, float]
+    theta_limit: float
+    rate_limits: tuple[float, float]
+
+    @classmethod
+    def from_config(cls, sec: Mapping, prefix: str) -> FilterConfig:
+        """Validate ``<controller>.filter`` (:data:`FILTER_PARAMETERS`)."""
+        p = FILTER_PARAMETERS
+        u_lim = read_u_limits(sec, prefix)
+        return cls(omega_n=p['omega_n'].read(sec, prefix), zeta=p['zeta'].read(sec, prefix),
+                   u_limits=u_lim, theta_limit=p['theta_limit'].read(sec, prefix),
+                   rate_limits=p['qr_limits'].read(sec, prefix))
+
+    def stage1(self, dt: float) -> CommandFilter:
+        """Filter of (u_c, theta_c, psi_c), with the magnitude limits on u and theta."""
+        return CommandFilter(FilterSpec(
+            omega_n=np.full(3, self.omega_n), zeta=np.full(3, self.zeta),
+            lower=np.array((self.u_limits[0], -self.theta_limit, -INF)),
+            upper=np.array((self.u_limits[1], self.theta_limit, INF)),
+            rate_limit=np.full(3, INF)), dt)
+
+    def stage2(self, dt: float) -> CommandFilter:
+        """Filter of (q_c, r_c), with magnitude limits on the angular rates."""
+        q_max, r_max = self.rate_limits
+        return CommandFilter(FilterSpec(
+            omega_n=np.full(2, self.omega_n), zeta=np.full(2, self.zeta),
+            lower=np.array((-q_max, -r_max)), upper=np.array((q_max, r_max)),
+            rate_limit=np.full(2, INF)), dt)
+
 
 
 def step_response(t: np.ndarray, omega_n: float, zeta: float) -> np.ndarray:

@@ -12,18 +12,41 @@ drawn one (5,) vector per step, so a run is the same whoever steps it (batch or 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
+from auv_nacfb.core.validate import Param, declare
+
+#: The ``disturbance`` section (config/paper_spiral.yaml).
+DISTURBANCE_PARAMETERS = declare(
+    Param('enabled', 'bool', '', 'eq (47) disturbances on/off'),
+    Param('gain', 'double[]', 'N sqrt(s), N m sqrt(s)', 'K of eq (47) for u, v, w, q, r',
+          length=5, low=0.0),
+    Param('time_constant', 'double[]', 's', 'T of eq (47) for u, v, w, q, r', length=5,
+          low=0.0, low_open=True),
+)
+
 
 @dataclass(frozen=True)
 class DisturbanceParams:
-    """K (N or N m per sqrt(Hz)... see module doc) and T (s) of eq (47), for u, v, w, q, r."""
+    """K (N s^0.5 or N m s^0.5, see the module doc) and T (s) of eq (47), for u, v, w, q, r.
+
+    The initial disturbance is zero: the paper's runs start undisturbed.
+    """
 
     gain: tuple[float, ...]
     time_constant: tuple[float, ...]
     enabled: bool = True
+
+    @classmethod
+    def from_config(cls, section: Mapping, prefix: str = 'disturbance') -> DisturbanceParams:
+        """Validate the ``disturbance`` section (:data:`DISTURBANCE_PARAMETERS`)."""
+        p = DISTURBANCE_PARAMETERS
+        return cls(gain=p['gain'].read(section, prefix),
+                   time_constant=p['time_constant'].read(section, prefix),
+                   enabled=p['enabled'].read(section, prefix))
 
 
 class GaussMarkov:
@@ -37,11 +60,6 @@ class GaussMarkov:
         self.b = k * np.sqrt((1.0 - self.a ** 2) / (2.0 * tc))
         self.stationary_std = k / np.sqrt(2.0 * tc)
         self.enabled = params.enabled
-
-    def initial(self, rng: np.random.Generator) -> np.ndarray:
-        """d(0): zero (the paper's runs start undisturbed); rng kept for a future option."""
-        del rng
-        return np.zeros(len(self.a))
 
     def step(self, d: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """d[k+1] from d[k] and one standard normal draw ``noise`` (5,)."""

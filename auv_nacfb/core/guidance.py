@@ -16,11 +16,32 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 from auv_nacfb.core.frames import world_to_body
 from auv_nacfb.core.paths import Path
 
 TWO_PI = 2.0 * math.pi
+
+
+class PathErrors(NamedTuple):
+    """What the guidance gives the controller at one step (eqs 5-11), m, rad, rad/s, m/s.
+
+    The field order is the layout of ``/auv/path_error`` (msg_defs/contract.yaml, after
+    its leading ``t``) and of ``RunLog.path_error`` (``runlog.PATH_ERROR_LABELS``).
+    """
+
+    s: float                 # along-track error, eq (6)
+    e: float                 # cross-track error
+    h: float                 # vertical-track error
+    theta_e: float           # theta - theta_F
+    psi_e: float             # psi - psi_F, wrapped to [-pi, pi)
+    theta_f: float           # path pitch theta_F, eq (5)
+    psi_f: float             # path course psi_F, eq (5)
+    theta_f_dot: float       # d theta_F / dt along P's motion
+    psi_f_dot: float         # d psi_F / dt
+    u_r: float               # actual speed of P (0 once it reached the end of the path)
+    path_parameter: float    # varpi, where P is
 
 
 def wrap_angle(angle: float) -> float:
@@ -46,7 +67,7 @@ def advance_parameter(path: Path, varpi: float, u_r: float, dt: float) -> float:
     return min(max(nxt, path.s_min), path.s_max)
 
 
-def path_errors(path: Path, varpi: float, x: Sequence[float], u_r: float) -> tuple[float, ...]:
+def path_errors(path: Path, varpi: float, x: Sequence[float], u_r: float) -> PathErrors:
     """Path-following errors of state ``x`` with respect to P = p(varpi).
 
     Parameters
@@ -61,10 +82,10 @@ def path_errors(path: Path, varpi: float, x: Sequence[float], u_r: float) -> tup
 
     Returns
     -------
-    tuple of 11 floats
+    PathErrors
         (s, e, h, theta_e, psi_e, theta_F, psi_F, theta_F_dot, psi_F_dot, u_r_eff, varpi), in
-        m, rad, rad/s and m/s; the order of ``runlog.PATH_ERROR_LABELS``. ``u_r_eff`` is the
-        actual speed of P (0 once P has reached the end of a finite path).
+        m, rad, rad/s and m/s. ``u_r_eff`` is the actual speed of P (0 once P has reached
+        the end of a finite path).
     """
     px, py, pz, theta, psi = x[0], x[1], x[2], x[3], x[4]
     (xd, yd, zd), (dx, dy, dz), (ddx, ddy, ddz) = path.derivatives(varpi)
@@ -86,5 +107,5 @@ def path_errors(path: Path, varpi: float, x: Sequence[float], u_r: float) -> tup
     # eq (6): body-axis components of eta - eta_d, R_b^n = Rz(psi) Ry(theta)
     s, e, h = world_to_body(math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi),
                             px - xd, py - yd, pz - zd)
-    return (s, e, h, theta - theta_f, wrap_angle(psi - psi_f), theta_f, psi_f,
-            theta_f_dot, psi_f_dot, u_r_eff, varpi)
+    return PathErrors(s, e, h, theta - theta_f, wrap_angle(psi - psi_f), theta_f, psi_f,
+                      theta_f_dot, psi_f_dot, u_r_eff, varpi)

@@ -27,16 +27,23 @@ class KpiSettings:
     steady_window: tuple[float, float] = (100.0, 200.0)
 
 
+#: The optional ``metrics`` section; its defaults are :class:`KpiSettings`' own.
+METRICS_PARAMETERS = cv.declare(
+    cv.Param('convergence_radius', 'double', 'm',
+             'converged once |(s, e, h)| stays below this radius', low=0.0, low_open=True,
+             default=KpiSettings.convergence_radius),
+    cv.Param('steady_window', 'double[]', 's', '[t0, t1] of the steady-state KPIs', length=2,
+             low=0.0, default=list(KpiSettings.steady_window)),
+)
+
+
 def kpi_settings_from_config(config: Mapping) -> KpiSettings:
     """Validate the ``metrics`` section (convergence radius, steady window)."""
     sec = config.get('metrics', {})
     if not isinstance(sec, Mapping):
         raise ConfigError('metrics', sec, 'must be a mapping of parameters')
-    settings = KpiSettings()
-    radius = (cv.number(sec, 'convergence_radius', 'metrics', low=0.0, low_open=True)
-              if 'convergence_radius' in sec else settings.convergence_radius)
-    window = (cv.vector(sec, 'steady_window', 'metrics', 2, low=0.0)
-              if 'steady_window' in sec else settings.steady_window)
+    radius = METRICS_PARAMETERS['convergence_radius'].read(sec, 'metrics')
+    window = METRICS_PARAMETERS['steady_window'].read(sec, 'metrics')
     if window[1] <= window[0]:
         raise ConfigError('metrics.steady_window', list(window), 'must be [t0, t1] with t0 < t1')
     return KpiSettings(radius, tuple(window))

@@ -61,6 +61,7 @@ from scipy.interpolate import CubicSpline
 from scipy.optimize import minimize_scalar
 
 from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.core.validate import Param, declare
 
 Vector3 = tuple[float, float, float]
 Derivatives = tuple[Vector3, Vector3, Vector3]
@@ -77,35 +78,65 @@ PAPER_SPIRAL_ANGULAR_RATE = 0.6  # rad per unit s
 PAPER_SPIRAL_DEPTH_RATE = -1.0  # m per unit s
 PAPER_SPIRAL_DEPTH_OFFSET = -1.0  # m
 
-#: Default sub-sections, one per path type (see the module docstring). Read-only by convention:
-#: :func:`make_path` never mutates it.
-DEFAULTS: dict[str, dict[str, object]] = {
-    'spiral': {
-        'radius': PAPER_SPIRAL_RADIUS,
-        'angular_rate': PAPER_SPIRAL_ANGULAR_RATE,
-        'depth_rate': PAPER_SPIRAL_DEPTH_RATE,
-        'depth_offset': PAPER_SPIRAL_DEPTH_OFFSET,
-        'centre_x': 0.0,
-        'centre_y': 0.0,
-    },
+_POSITIVE = dict(low=0.0, low_open=True)
+#: The sub-section of each path type, ``path.<type>.<key>``: kind, unit (the unit the
+#: validation messages name), meaning, range and default (see the module docstring).
+PATH_PARAMETERS: dict[str, dict[str, Param]] = {
+    'spiral': declare(
+        Param('radius', 'double', 'm', 'spiral radius R, eq (46)',
+              default=PAPER_SPIRAL_RADIUS, **_POSITIVE),
+        Param('angular_rate', 'double', 'rad per unit s',
+              'spiral angle per unit path parameter w, eq (46); nonzero, > 0 to starboard',
+              default=PAPER_SPIRAL_ANGULAR_RATE),
+        Param('depth_rate', 'double', 'm per unit s', 'z per unit path parameter, eq (46)',
+              default=PAPER_SPIRAL_DEPTH_RATE),
+        Param('depth_offset', 'double', 'm', 'z at parameter 0, eq (46)',
+              default=PAPER_SPIRAL_DEPTH_OFFSET),
+        Param('centre_x', 'double', 'm', 'x of the circle centre', default=0.0),
+        Param('centre_y', 'double', 'm', 'y of the circle centre', default=0.0),
+    ),
     # The paper spiral's geometry from s = 0, parameterised by arc length.
-    'helix': {
-        'centre': [0.0, 0.0, PAPER_SPIRAL_DEPTH_OFFSET],
-        'radius': PAPER_SPIRAL_RADIUS,
-        'pitch': FULL_TURN * PAPER_SPIRAL_DEPTH_RATE / PAPER_SPIRAL_ANGULAR_RATE,
-        'direction': 'starboard',
-        'start_angle': 0.0,
-    },
-    'line': {
-        'start': [0.0, 0.0, 0.0],
-        'direction': [1.0, 0.0, 0.0],
-    },
+    'helix': declare(
+        Param('centre', 'double[]', 'm', '[x, y, z] of the axis; z: depth of the start point',
+              length=3, default=[0.0, 0.0, PAPER_SPIRAL_DEPTH_OFFSET]),
+        Param('radius', 'double', 'm', 'helix radius', default=PAPER_SPIRAL_RADIUS,
+              **_POSITIVE),
+        Param('pitch', 'double', 'm per turn', 'depth change per turn (> 0 descends)',
+              default=FULL_TURN * PAPER_SPIRAL_DEPTH_RATE / PAPER_SPIRAL_ANGULAR_RATE),
+        Param('direction', 'string', '', 'sense of turn', choices=HELIX_DIRECTIONS,
+              default='starboard'),
+        Param('start_angle', 'double', 'rad', 'angle of the start point, north towards east',
+              default=0.0),
+    ),
+    'line': declare(
+        Param('start', 'double[]', 'm', '[x, y, z] of the point at s = 0', length=3,
+              default=[0.0, 0.0, 0.0]),
+        Param('direction', 'double[]', '-', '[dx, dy, dz], not all zero (normalised)',
+              length=3, default=[1.0, 0.0, 0.0]),
+    ),
     # A gentle descending S-curve, 5 m deeper at every waypoint.
-    'waypoints': {
-        'points': [0.0, 0.0, 5.0, 50.0, 0.0, 10.0, 100.0, 50.0, 15.0, 150.0, 50.0, 20.0],
-        'boundary': 'natural',
-    },
+    'waypoints': declare(
+        Param('points', 'double[]', 'm', 'flat [x0, y0, z0, x1, y1, z1, ...], >= 2 waypoints',
+              min_length=6,
+              default=[0.0, 0.0, 5.0, 50.0, 0.0, 10.0, 100.0, 50.0, 15.0, 150.0, 50.0, 20.0]),
+        Param('boundary', 'string', '', 'spline end conditions', choices=SPLINE_BOUNDARIES,
+              default='natural'),
+    ),
 }
+#: ``path.type``.
+PATH_TYPE_PARAMETER = Param('type', 'string', '', 'path shape; its sub-section holds the '
+                            'geometry', choices=PATH_TYPES)
+
+#: Default sub-sections, one per path type (from :data:`PATH_PARAMETERS`). Read-only by
+#: convention: :func:`make_path` never mutates it.
+DEFAULTS: dict[str, dict[str, object]] = {
+    kind: {key: param.default for key, param in table.items()}
+    for kind, table in PATH_PARAMETERS.items()}
+
+
+def _unit(kind: str, key: str) -> str:
+    return PATH_PARAMETERS[kind][key].unit
+
 
 #: Consecutive waypoints closer than this are rejected (m).
 MIN_WAYPOINT_SPACING = 1e-6
@@ -349,15 +380,18 @@ class SpiralPath(Path):
         centre_y: float = 0.0,
     ) -> None:
         prefix = 'path.spiral.'
-        self.radius = _positive(prefix + 'radius', radius, 'm')
-        self.angular_rate = _number(prefix + 'angular_rate', angular_rate, 'rad per unit s')
+        self.radius = _positive(prefix + 'radius', radius, _unit('spiral', 'radius'))
+        self.angular_rate = _number(prefix + 'angular_rate', angular_rate,
+                                    _unit('spiral', 'angular_rate'))
         if self.angular_rate == 0.0:
             raise ConfigError(prefix + 'angular_rate', angular_rate,
-                              'must be nonzero (rad per unit s)')
-        self.depth_rate = _number(prefix + 'depth_rate', depth_rate, 'm per unit s')
-        self.depth_offset = _number(prefix + 'depth_offset', depth_offset, 'm')
-        self.centre_x = _number(prefix + 'centre_x', centre_x, 'm')
-        self.centre_y = _number(prefix + 'centre_y', centre_y, 'm')
+                              f"must be nonzero ({_unit('spiral', 'angular_rate')})")
+        self.depth_rate = _number(prefix + 'depth_rate', depth_rate,
+                                  _unit('spiral', 'depth_rate'))
+        self.depth_offset = _number(prefix + 'depth_offset', depth_offset,
+                                    _unit('spiral', 'depth_offset'))
+        self.centre_x = _number(prefix + 'centre_x', centre_x, _unit('spiral', 'centre_x'))
+        self.centre_y = _number(prefix + 'centre_y', centre_y, _unit('spiral', 'centre_y'))
         self._radius_rate = self.radius * self.angular_rate  # m per unit s
         self._radius_rate2 = self._radius_rate * self.angular_rate  # m per unit s^2
 
@@ -439,11 +473,13 @@ class HelixPath(Path):
         start_angle: float = 0.0,
     ) -> None:
         prefix = 'path.helix.'
-        self.centre = _vector3(prefix + 'centre', centre, 'm')
-        self.radius = _positive(prefix + 'radius', radius, 'm')
-        self.pitch = _number(prefix + 'pitch', pitch, 'm per turn')
-        self.direction = _choice(prefix + 'direction', direction, HELIX_DIRECTIONS)
-        self.start_angle = _number(prefix + 'start_angle', start_angle, 'rad')
+        self.centre = _vector3(prefix + 'centre', centre, _unit('helix', 'centre'))
+        self.radius = _positive(prefix + 'radius', radius, _unit('helix', 'radius'))
+        self.pitch = _number(prefix + 'pitch', pitch, _unit('helix', 'pitch'))
+        self.direction = _choice(prefix + 'direction', direction,
+                                 PATH_PARAMETERS['helix']['direction'].choices)
+        self.start_angle = _number(prefix + 'start_angle', start_angle,
+                                   _unit('helix', 'start_angle'))
         sense = 1.0 if self.direction == 'starboard' else -1.0
         rise = self.pitch / FULL_TURN  # c, m per rad
         length_per_rad = math.hypot(self.radius, rise)  # L, m of arc per rad of turn
@@ -515,10 +551,11 @@ class LinePath(Path):
         self, start: Vector3 = (0.0, 0.0, 0.0), direction: Vector3 = (1.0, 0.0, 0.0),
     ) -> None:
         prefix = 'path.line.'
-        self.start = _vector3(prefix + 'start', start, 'm')
+        self.start = _vector3(prefix + 'start', start, _unit('line', 'start'))
         valid = 'must be a list of 3 finite numbers [dx, dy, dz], not all zero'
         try:
-            self.direction = _vector3(prefix + 'direction', direction, '-')
+            self.direction = _vector3(prefix + 'direction', direction,
+                                      _unit('line', 'direction'))
         except ConfigError:
             raise ConfigError(prefix + 'direction', direction, valid) from None
         norm = math.hypot(*self.direction)
@@ -576,8 +613,11 @@ class WaypointPath(Path):
         items = _sequence(prefix + 'points', points, valid)
         if len(items) % 3 != 0 or len(items) < 6:
             raise ConfigError(prefix + 'points', points, valid)
-        flat = [_number(f'{prefix}points[{index}]', item, 'm') for index, item in enumerate(items)]
-        self.boundary = _choice(prefix + 'boundary', boundary, SPLINE_BOUNDARIES)
+        unit = _unit('waypoints', 'points')
+        flat = [_number(f'{prefix}points[{index}]', item, unit)
+                for index, item in enumerate(items)]
+        self.boundary = _choice(prefix + 'boundary', boundary,
+                                PATH_PARAMETERS['waypoints']['boundary'].choices)
         waypoints = np.asarray(flat).reshape(-1, 3)
         chords = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
         for index, chord in enumerate(chords, start=1):

@@ -53,6 +53,32 @@ class RBFNetwork:
         return np.exp(-(sq - 2.0 * total * self.centres + self._c2) * self._inv_w2)
 
 
+class RBFBank:
+    """Networks sharing their centres and widths, evaluated together (one ``exp`` per call).
+
+    NACFB has one network per actuated channel (u, q, r) with the same nodes and different
+    inputs; row i of :meth:`basis` is ``networks[i].basis(inputs[i])``, element for element
+    the same arithmetic (``test_rbf`` checks it bit for bit).
+    """
+
+    def __init__(self, networks: tuple[RBFNetwork, ...]) -> None:
+        first = networks[0]
+        for net in networks[1:]:
+            if not (np.array_equal(net.centres, first.centres)
+                    and np.array_equal(net.widths, first.widths)):
+                raise ValueError('the networks of an RBFBank must share centres and widths')
+        self.networks = tuple(networks)
+        self._centres = first.centres[None, :]
+        self._c2 = np.array([[net.n_inputs] for net in networks]) * first.centres[None, :] ** 2
+        self._inv_w2 = 1.0 / first.widths[None, :] ** 2
+
+    def basis(self, inputs: tuple[tuple[float, ...], ...]) -> np.ndarray:
+        """xi(x_i) of eq (1) for each network i, as the rows of an (n, k) array."""
+        sq = np.array([[math.fsum(v * v for v in x)] for x in inputs])
+        total = np.array([[math.fsum(x)] for x in inputs])
+        return np.exp(-(sq - 2.0 * total * self._centres + self._c2) * self._inv_w2)
+
+
 def adapt_weights(weights: np.ndarray, xi: np.ndarray, error: float, gain: float,
                   leakage: float) -> np.ndarray:
     """dW/dt of eqs (25)-(27): -lambda_w (error xi + delta W), sigma-modification."""

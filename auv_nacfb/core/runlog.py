@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from auv_nacfb.core.guidance import PathErrors
+
 STATE_LABELS = ('x', 'y', 'z', 'theta', 'psi', 'u', 'v', 'w', 'q', 'r')
 STATE_UNITS = ('m', 'm', 'm', 'rad', 'rad', 'm/s', 'm/s', 'm/s', 'rad/s', 'rad/s')
 TAU_LABELS = ('tau_u', 'tau_q', 'tau_r')
@@ -13,8 +15,7 @@ TAU_UNITS = ('N', 'N m', 'N m')
 DISTURBANCE_LABELS = ('d_u', 'd_v', 'd_w', 'd_q', 'd_r')
 DISTURBANCE_UNITS = ('N', 'N', 'N', 'N m', 'N m')
 # Same order as msg_defs/contract.yaml topics.path_error.labels, without the leading 't'.
-PATH_ERROR_LABELS = ('s', 'e', 'h', 'theta_e', 'psi_e', 'theta_f', 'psi_f',
-                     'theta_f_dot', 'psi_f_dot', 'u_r', 'path_parameter')
+PATH_ERROR_LABELS = PathErrors._fields
 PATH_ERROR_UNITS = ('m', 'm', 'm', 'rad', 'rad', 'rad', 'rad', 'rad/s', 'rad/s', 'm/s', '1')
 
 

@@ -9,12 +9,57 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_nacfb.core import validate as cv
-from auv_nacfb.core.disturbance import DisturbanceParams
+from auv_nacfb.core.controllers import (
+    CONTROLLER_TYPES,
+    REGISTRY,
+    Controller,
+    entry,
+    make_controller,
+)
+from auv_nacfb.core.disturbance import DISTURBANCE_PARAMETERS, DisturbanceParams
 from auv_nacfb.core.errors import ConfigError
-from auv_nacfb.core.paths import Path, desired_path_points, make_path
-from auv_nacfb.core.vehicle import N_STATE, VehicleParams
+from auv_nacfb.core.metrics import METRICS_PARAMETERS
+from auv_nacfb.core.paths import (
+    PATH_PARAMETERS,
+    PATH_TYPE_PARAMETER,
+    Path,
+    desired_path_points,
+    make_path,
+)
+from auv_nacfb.core.vehicle import N_STATE, VEHICLE_PARAMETERS, VehicleParams
 
-CONTROLLER_TYPES = ('nacfb', 'smc', 'backstepping')
+#: The ``sim`` section the core reads (config/paper_spiral.yaml).
+SIM_PARAMETERS = cv.declare(
+    cv.Param('dt', 'double', 's', 'control and integration step', low=0.0, high=1.0,
+             low_open=True),
+    cv.Param('duration', 'double', 's', 'simulated horizon (>= sim.dt)', low=0.0, high=1e6,
+             low_open=True),
+    cv.Param('max_abs_pitch', 'double', 'rad',
+             'the run stops when |theta| reaches it (psi_dot = r/cos theta)', low=0.0,
+             high=math.pi / 2, low_open=True, high_open=True),
+    cv.Param('initial_state', 'double[]', 'm, rad, m/s, rad/s',
+             'x(0) = [x, y, z, theta, psi, u, v, w, q, r]', length=N_STATE),
+    cv.Param('seed', 'integer', '', 'seed of the disturbance noise', low=0),
+)
+#: The ``guidance`` section.
+GUIDANCE_PARAMETERS = cv.declare(
+    cv.Param('reference_speed', 'double', 'm/s',
+             'u_r, speed of the virtual target P along the path', low=0.0, high=20.0,
+             low_open=True),
+    cv.Param('initial_parameter', 'number|string', '1',
+             'path parameter of P at t = 0, or "nearest"'),
+)
+#: The ``controller`` section's own parameters (each controller's sub-section is declared
+#: by the controller, see ``core.controllers.REGISTRY``).
+CONTROLLER_PARAMETERS = cv.declare(
+    cv.Param('type', 'string', '', 'controller of the run', choices=CONTROLLER_TYPES),
+    cv.Param('nominal_inertia_scale', 'double', '', 'controller model inertias / true ones',
+             low=0.1, high=10.0),
+    cv.Param('nominal_damping_scale', 'double', '', 'SMC/backstepping model damping / true',
+             low=0.0, high=10.0),
+    cv.Param('nominal_restoring_scale', 'double', '',
+             'SMC/backstepping model restoring / true', low=0.0, high=10.0),
+)
 
 
 @dataclass(frozen=True)
@@ -29,18 +74,18 @@ class SimParams:
 
     @classmethod
     def from_config(cls, sec: Mapping, prefix: str = 'sim') -> SimParams:
-        """Validate the ``sim`` section."""
-        dt = cv.number(sec, 'dt', prefix, low=0.0, high=1.0, low_open=True)
-        duration = cv.number(sec, 'duration', prefix, low=0.0, high=1e6, low_open=True)
+        """Validate the ``sim`` section (:data:`SIM_PARAMETERS`)."""
+        p = SIM_PARAMETERS
+        dt = p['dt'].read(sec, prefix)
+        duration = p['duration'].read(sec, prefix)
         if duration < dt:
             raise ConfigError(f'{prefix}.duration', duration, f'must be >= sim.dt = {dt:g} s')
-        max_pitch = cv.number(sec, 'max_abs_pitch', prefix, low=0.0, high=math.pi / 2,
-                              low_open=True, high_open=True)
-        x0 = cv.vector(sec, 'initial_state', prefix, N_STATE)
+        max_pitch = p['max_abs_pitch'].read(sec, prefix)
+        x0 = p['initial_state'].read(sec, prefix)
         if abs(x0[3]) >= max_pitch:
             raise ConfigError(f'{prefix}.initial_state[3]', x0[3],
                               f'pitch must be inside (-{max_pitch:g}, {max_pitch:g}) rad')
-        return cls(dt=dt, duration=duration, seed=cv.integer(sec, 'seed', prefix),
+        return cls(dt=dt, duration=duration, seed=p['seed'].read(sec, prefix),
                    initial_state=x0, max_abs_pitch=max_pitch)
 
     @property
@@ -67,9 +112,39 @@ class GuidanceParams:
         elif 'initial_parameter' not in sec:
             raise ConfigError(f'{prefix}.initial_parameter', None,
                               'required parameter is missing (a number or "nearest")')
-        return cls(reference_speed=cv.number(sec, 'reference_speed', prefix, low=0.0,
-                                             high=20.0, low_open=True),
+        return cls(reference_speed=GUIDANCE_PARAMETERS['reference_speed'].read(sec, prefix),
                    initial_parameter=start)
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """``controller`` section: which controller runs, its model errors, every controller's gains.
+
+    ``params`` holds the parsed parameters of each controller whose section the
+    configuration has (the active one's is required), parsed once here.
+    """
+
+    type: str
+    nominal_inertia_scale: float
+    nominal_damping_scale: float
+    nominal_restoring_scale: float
+    params: Mapping[str, object]
+
+    @classmethod
+    def from_config(cls, sec: Mapping, prefix: str = 'controller') -> ControllerSettings:
+        """Validate the ``controller`` section (:data:`CONTROLLER_PARAMETERS`, REGISTRY)."""
+        own = cv.read_section(CONTROLLER_PARAMETERS, sec, prefix)
+        active = own['type']
+        kinds = [active] + [kind for kind in REGISTRY if kind != active and kind in sec]
+        params = {kind: REGISTRY[kind].params.from_config(cv.section(sec, kind, prefix),
+                                                          f'{prefix}.{kind}')
+                  for kind in kinds}
+        return cls(**own, params=params)
+
+    def nominal_model(self, vehicle: VehicleParams) -> VehicleParams:
+        """Return the vehicle model the controllers believe in (``nominal_*_scale``)."""
+        return vehicle.nominal(self.nominal_inertia_scale, self.nominal_damping_scale,
+                               self.nominal_restoring_scale)
 
 
 @dataclass(frozen=True)
@@ -81,31 +156,42 @@ class Scenario:
     path: Path
     guidance: GuidanceParams
     disturbance: DisturbanceParams
-    controller_type: str
-    controller_config: Mapping
+    controller: ControllerSettings
     config: Mapping
 
     @classmethod
     def from_config(cls, config: Mapping) -> Scenario:
         """Validate a merged configuration (see config/*.yaml) into a Scenario."""
-        dist = cv.section(config, 'disturbance')
-        ctrl = cv.section(config, 'controller')
-        scenario = cls(
+        return cls(
             sim=SimParams.from_config(cv.section(config, 'sim')),
             vehicle=VehicleParams.from_config(cv.section(config, 'vehicle')),
             path=make_path(cv.section(config, 'path')),
             guidance=GuidanceParams.from_config(cv.section(config, 'guidance')),
-            disturbance=DisturbanceParams(
-                gain=cv.vector(dist, 'gain', 'disturbance', 5, low=0.0),
-                time_constant=cv.vector(dist, 'time_constant', 'disturbance', 5, low=0.0,
-                                        low_open=True),
-                enabled=cv.boolean(dist, 'enabled', 'disturbance')),
-            controller_type=cv.choice(ctrl, 'type', 'controller', CONTROLLER_TYPES),
-            controller_config=ctrl,
+            disturbance=DisturbanceParams.from_config(cv.section(config, 'disturbance')),
+            controller=ControllerSettings.from_config(cv.section(config, 'controller')),
             config=config)
-        from auv_nacfb.core.controllers import make_controller  # validates the gains now
-        make_controller(scenario)
-        return scenario
+
+    @property
+    def controller_type(self) -> str:
+        """``controller.type``: the controller of the run."""
+        return self.controller.type
+
+    def make_controller(self, kind: str | None = None) -> Controller:
+        """Build controller ``kind`` (default ``controller.type``) with the nominal model.
+
+        Raises
+        ------
+        ConfigError
+            ``kind`` is not a registered controller, or the configuration has no section
+            for it.
+        """
+        kind = kind or self.controller.type
+        params = self.controller.params.get(kind)
+        if params is None:
+            entry(kind)   # an unknown name is reported as such
+            cv.section(self.config['controller'], kind, 'controller')   # a missing section
+        return make_controller(kind, params, self.controller.nominal_model(self.vehicle),
+                               self.sim.dt)
 
     def initial_path_parameter(self) -> float:
         """Where P starts: the configured parameter, or the path point nearest the vehicle."""
@@ -118,3 +204,22 @@ class Scenario:
         """Return the desired path over the part P travels in the run (bag, viewers, plots)."""
         return desired_path_points(self.path, self.initial_path_parameter(),
                                    self.guidance.reference_speed, self.sim.duration)
+
+
+def _parameter_table() -> dict[str, cv.Param]:
+    table = cv.nested('sim.', SIM_PARAMETERS) | cv.nested('vehicle.', VEHICLE_PARAMETERS)
+    table['path.type'] = PATH_TYPE_PARAMETER
+    for kind, params in PATH_PARAMETERS.items():
+        table |= cv.nested(f'path.{kind}.', params)
+    table |= cv.nested('guidance.', GUIDANCE_PARAMETERS)
+    table |= cv.nested('disturbance.', DISTURBANCE_PARAMETERS)
+    table |= cv.nested('controller.', CONTROLLER_PARAMETERS)
+    for kind, controller in REGISTRY.items():
+        table |= cv.nested(f'controller.{kind}.', controller.parameters)
+    return table | cv.nested('metrics.', METRICS_PARAMETERS)
+
+
+#: Every parameter the core reads, by dotted name (``controller.nacfb.filter.zeta``): the
+#: declarations the sections above validate with. The ROS nodes describe their parameters
+#: from this table (``auv_nacfb.ros.params``) and the CLI refuses names not in it.
+PARAMETERS: dict[str, cv.Param] = _parameter_table()

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 from auv_nacfb.core.errors import ConfigError
 
@@ -115,3 +117,128 @@ def boolean(config: Mapping, key: str, prefix: str) -> bool:
     if not isinstance(value, bool):
         raise ConfigError(name, value, 'must be true or false')
     return value
+
+
+# --- declarations: one per parameter, read by the core and described to ROS -------------------
+
+#: The kinds of value a parameter holds (ROS 2 parameter types; 'number|string' is a number
+#: or the string 'inf' / '.inf' meaning "off, as in the paper").
+PARAMETER_KINDS = ('double', 'double[]', 'integer', 'bool', 'string', 'number|string')
+_NO_DEFAULT = object()
+INT64_MAX = 2 ** 63 - 1
+
+
+@dataclass(frozen=True)
+class Param:
+    """Declaration of one configuration parameter: how the core reads it, how ROS shows it.
+
+    The core validates with :meth:`read`; ``auv_nacfb.ros.params`` builds each node's
+    ``ParameterDescriptor`` (description, unit, range, read-only) from the same object, so
+    the two cannot drift apart.
+
+    Attributes
+    ----------
+    key : str
+        Name inside its section (``'dt'`` of ``sim.dt``).
+    kind : str
+        One of :data:`PARAMETER_KINDS`.
+    unit : str
+        SI unit ('' when dimensionless).
+    description : str
+        What the parameter does (with the paper's equation where it has one).
+    low, high : float
+        Valid range (of each element for 'double[]'); ``low_open``/``high_open`` exclude
+        the bound itself.
+    length : int or None
+        'double[]': exactly this many elements (None: at least ``min_length``).
+    choices : tuple of str
+        'string': the accepted values.
+    read_only : bool
+        A physical constant: fixed once a node runs.
+    default : object
+        Used when the configuration does not set the parameter; absent: it is required.
+    """
+
+    key: str
+    kind: str
+    unit: str
+    description: str
+    low: float = -math.inf
+    high: float = math.inf
+    low_open: bool = False
+    high_open: bool = False
+    length: int | None = None
+    min_length: int = 1
+    choices: tuple[str, ...] = ()
+    read_only: bool = False
+    default: Any = _NO_DEFAULT
+
+    def __post_init__(self) -> None:
+        if self.kind not in PARAMETER_KINDS:
+            raise ValueError(f'parameter {self.key!r}: kind {self.kind!r} is not one of '
+                             + ', '.join(PARAMETER_KINDS))
+
+    @property
+    def has_default(self) -> bool:
+        """True if the parameter may be absent (then :attr:`default` is used)."""
+        return self.default is not _NO_DEFAULT
+
+    @property
+    def valid(self) -> str:
+        """The range in interval notation, ``(0, 1]``, ``[0, inf)``, ``(-inf, inf)``."""
+        lo = '(' if self.low_open or math.isinf(self.low) else '['
+        hi = ')' if self.high_open or math.isinf(self.high) else ']'
+        return f'{lo}{self.low:g}, {self.high:g}{hi}'
+
+    def read(self, config: Mapping, prefix: str) -> Any:
+        """Validate ``config[key]`` (``prefix.key`` in messages) and return its value."""
+        if self.has_default and self.key not in config:
+            config = {self.key: self.default}
+        bounds = dict(low=self.low, high=self.high, low_open=self.low_open,
+                      high_open=self.high_open)
+        if self.kind == 'double':
+            return number(config, self.key, prefix, **bounds)
+        if self.kind == 'double[]':
+            if self.length is not None:
+                return vector(config, self.key, prefix, self.length, **bounds)
+            return number_list(config, self.key, prefix, self.min_length)
+        if self.kind == 'integer':
+            low = 0 if math.isinf(self.low) else int(self.low)
+            high = INT64_MAX if math.isinf(self.high) else int(self.high)
+            return integer(config, self.key, prefix, low=low, high=high)
+        if self.kind == 'bool':
+            return boolean(config, self.key, prefix)
+        if self.kind == 'string':
+            return choice(config, self.key, prefix, self.choices)
+        return number_or_inf(config, self.key, prefix, **bounds)
+
+
+def declare(*params: Param, prefix: str = '') -> dict[str, Param]:
+    """Index declarations by key (``prefix + key``); a key declared twice is an error."""
+    table: dict[str, Param] = {}
+    for param in params:
+        name = prefix + param.key
+        if name in table:
+            raise ValueError(f'parameter {name!r} declared twice')
+        table[name] = param
+    return table
+
+
+def number_or_inf(config: Mapping, key: str, prefix: str, low: float = -math.inf,
+                  high: float = math.inf, low_open: bool = False,
+                  high_open: bool = False) -> float:
+    """Read a number in the range, or .inf (YAML) / 'inf' meaning 'as in the paper'."""
+    value = config.get(key)
+    if value in ('inf', '.inf') or (isinstance(value, float) and value == math.inf):
+        return math.inf
+    return number(config, key, prefix, low, high, low_open, high_open)
+
+
+def read_section(table: Mapping[str, Param], config: Mapping, prefix: str) -> dict[str, Any]:
+    """Read every declaration of ``table`` from ``config``, in declaration order."""
+    return {key: param.read(config, prefix) for key, param in table.items()}
+
+
+def nested(prefix: str, table: Mapping[str, Param]) -> dict[str, Param]:
+    """``table`` with its names put under the sub-section ``prefix`` (``'filter.'``)."""
+    return {prefix + key: param for key, param in table.items()}

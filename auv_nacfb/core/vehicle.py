@@ -20,14 +20,36 @@ import numpy as np
 
 from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.core.frames import body_to_world
-from auv_nacfb.core.validate import number as _number
-from auv_nacfb.core.validate import vector as _vector
+from auv_nacfb.core.validate import Param, declare, read_section
 
 N_STATE = 10
 N_INPUT = 3
 N_DISTURBANCE = 5
 #: Index of each state component in ``x``.
 X, Y, Z, THETA, PSI, U, V, W, Q, R = range(N_STATE)
+
+
+#: The ``vehicle`` section (config/vehicle.yaml): physical constants, read-only in the nodes.
+_POSITIVE = dict(low=0.0, low_open=True)
+VEHICLE_PARAMETERS = declare(
+    Param('m11', 'double', 'kg', 'surge inertia incl. added mass', read_only=True, **_POSITIVE),
+    Param('m22', 'double', 'kg', 'sway inertia incl. added mass', read_only=True, **_POSITIVE),
+    Param('m33', 'double', 'kg', 'heave inertia incl. added mass', read_only=True, **_POSITIVE),
+    Param('m55', 'double', 'kg m^2', 'pitch inertia incl. added mass', read_only=True,
+          **_POSITIVE),
+    Param('m66', 'double', 'kg m^2', 'yaw inertia incl. added mass', read_only=True,
+          **_POSITIVE),
+    Param('restoring_moment', 'double', 'N m', 'rho g Nabla GM_L, eq (4)', read_only=True,
+          low=0.0),
+    Param('damping_linear', 'double[]', '1/s', 'delta_1 of eq (48) for u, v, w, q, r',
+          length=5, read_only=True, low=0.0),
+    Param('damping_quadratic', 'double[]', '1/m', 'delta_2 of eq (48) for u, v, w, q, r',
+          length=5, read_only=True, low=0.0),
+    Param('damping_cubic', 'double[]', 's/m^2', 'delta_3 of eq (48) for u, v, w, q, r',
+          length=5, read_only=True, low=0.0),
+    Param('tau_max', 'double[]', 'N, N m, N m', 'actuator limits |tau_u|, |tau_q|, |tau_r|',
+          length=3, read_only=True, **_POSITIVE),
+)
 
 
 @dataclass(frozen=True)
@@ -61,17 +83,28 @@ class VehicleParams:
 
     @classmethod
     def from_config(cls, section: Mapping, prefix: str = 'vehicle') -> VehicleParams:
-        """Build and validate from the ``vehicle`` section of the configuration."""
+        """Build and validate from the ``vehicle`` section (:data:`VEHICLE_PARAMETERS`)."""
         if not isinstance(section, Mapping):
             raise ConfigError(prefix, section, 'must be a mapping')
-        inertia = {k: _number(section, k, prefix, low=0.0, low_open=True)
-                   for k in ('m11', 'm22', 'm33', 'm55', 'm66')}
-        return cls(**inertia,
-                   restoring_moment=_number(section, 'restoring_moment', prefix, low=0.0),
-                   damping_linear=_vector(section, 'damping_linear', prefix, 5, low=0.0),
-                   damping_quadratic=_vector(section, 'damping_quadratic', prefix, 5, low=0.0),
-                   damping_cubic=_vector(section, 'damping_cubic', prefix, 5, low=0.0),
-                   tau_max=_vector(section, 'tau_max', prefix, 3, low=0.0, low_open=True))
+        return cls(**read_section(VEHICLE_PARAMETERS, section, prefix))
+
+    def nominal(self, inertia_scale: float = 1.0, damping_scale: float = 1.0,
+                restoring_scale: float = 1.0) -> VehicleParams:
+        """Return the model a controller believes in: these parameters, coefficients scaled.
+
+        Inertias are multiplied by ``inertia_scale`` (model-error studies, e.g. 0.7 or 1.3),
+        the damping coefficients of eq (48) by ``damping_scale`` and the restoring moment by
+        ``restoring_scale``; the actuator limits are known exactly.
+        """
+        return VehicleParams(
+            m11=self.m11 * inertia_scale, m22=self.m22 * inertia_scale,
+            m33=self.m33 * inertia_scale, m55=self.m55 * inertia_scale,
+            m66=self.m66 * inertia_scale,
+            restoring_moment=self.restoring_moment * restoring_scale,
+            damping_linear=tuple(c * damping_scale for c in self.damping_linear),
+            damping_quadratic=tuple(c * damping_scale for c in self.damping_quadratic),
+            damping_cubic=tuple(c * damping_scale for c in self.damping_cubic),
+            tau_max=self.tau_max)
 
 
 def unknown_dynamics(k: float, index: int, params: VehicleParams) -> float:

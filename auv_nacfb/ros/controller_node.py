@@ -26,9 +26,9 @@ from typing import Any
 
 from rclpy.node import Node
 
-from auv_nacfb.core.controllers import Controller, make_controller
+from auv_nacfb.core.controllers import CONTROLLER_TYPES, Controller
 from auv_nacfb.core.errors import ConfigError
-from auv_nacfb.core.scenario import CONTROLLER_TYPES, Scenario
+from auv_nacfb.core.scenario import Scenario
 from auv_nacfb.ros import conversions as conv
 from auv_nacfb.ros import params
 
@@ -44,7 +44,7 @@ def validate(config: dict) -> tuple[Scenario, str, Controller]:
     if kind not in CONTROLLER_TYPES:
         raise ConfigError('controller_type', kind, 'must be "" (controller.type) or one of '
                           + ', '.join(CONTROLLER_TYPES))
-    return scenario, kind, make_controller(scenario, kind)
+    return scenario, kind, scenario.make_controller(kind)
 
 
 class ControllerNode(Node):

@@ -30,6 +30,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from auv_nacfb.contract import TopicSpec, load_contract
 from auv_nacfb.core.frames import pitch_yaw_from_quaternion, quaternion_from_pitch_yaw
+from auv_nacfb.core.guidance import PathErrors
 
 NS_PER_S = 1_000_000_000
 
@@ -231,9 +232,10 @@ def path_error_message(ns: int, err: Sequence[float]) -> Float64MultiArray:
     return labelled_array(topic('path_error').labels, seconds_from_ns(ns), err)
 
 
-def path_error_from_message(msg: Float64MultiArray) -> tuple[float, list[float]]:
-    """``(t, err)`` of a /auv/path_error message (err: the 11 path_errors values)."""
-    return values_of(msg, topic('path_error').labels)
+def path_error_from_message(msg: Float64MultiArray) -> tuple[float, PathErrors]:
+    """``(t, err)`` of a /auv/path_error message (err: the ``guidance.path_errors`` values)."""
+    t, values = values_of(msg, topic('path_error').labels)
+    return t, PathErrors(*values)
 
 
 def telemetry_message(labels: Sequence[str], ns: int, telemetry: Sequence[float]

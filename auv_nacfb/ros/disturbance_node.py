@@ -38,7 +38,7 @@ class DisturbanceGenerator(Node):
         self.step_ns = round(scenario.sim.dt * conv.NS_PER_S)
         self.process = GaussMarkov(scenario.disturbance, scenario.sim.dt)
         self.rng = np.random.default_rng(scenario.sim.seed)
-        self.d = self.process.initial(self.rng)
+        self.d = np.zeros(len(self.process.a))   # d(0) = 0: the runs start undisturbed
         self.index = 0            # the step d belongs to
         self.last_ns = -1
         self.counters = {'published': 0, 'repeated': 0, 'stale': 0, 'caught_up': 0}

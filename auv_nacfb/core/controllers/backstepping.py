@@ -47,38 +47,33 @@ from typing import NamedTuple
 import numpy as np
 
 from auv_nacfb.core import validate as cv
+from auv_nacfb.core.command_filter import COMMAND_LIMIT_PARAMETERS, CommandLimits
 from auv_nacfb.core.controllers.base import (
     COMMON_TELEMETRY,
     Controller,
     coupling_vectors,
     position_virtual_controls,
 )
-from auv_nacfb.core.guidance import wrap_angle
+from auv_nacfb.core.guidance import PathErrors, wrap_angle
 from auv_nacfb.core.vehicle import VehicleParams, unknown_dynamics
 
 #: Below this |Delta| the divided differences use their Taylor series (rad).
 _SERIES_THRESHOLD = 1e-3
 
 
-@dataclass(frozen=True)
-class CommandLimits:
-    """Magnitude limits on the virtual commands, the same as NACFB's command filter."""
-
-    u_limits: tuple[float, float]      # m/s, [min, max] of u_c
-    theta_limit: float                 # rad, |theta_c| <= theta_limit
-    rate_limits: tuple[float, float]   # rad/s, |q_c| <= q_max, |r_c| <= r_max
-
-    @classmethod
-    def from_config(cls, sec: Mapping, prefix: str) -> CommandLimits:
-        """Validate ``<controller>.limits``."""
-        u_lim = cv.vector(sec, 'u_limits', prefix, 2)
-        if not u_lim[0] < u_lim[1]:
-            raise cv.ConfigError(f'{prefix}.u_limits', list(u_lim),
-                                 'must be [min, max], min < max')
-        return cls(u_limits=u_lim,
-                   theta_limit=cv.number(sec, 'theta_limit', prefix, low=0.0,
-                                         high=math.pi / 2, low_open=True, high_open=True),
-                   rate_limits=cv.vector(sec, 'qr_limits', prefix, 2, low=0.0, low_open=True))
+_POSITIVE = dict(low=0.0, low_open=True)
+_OWN_PARAMETERS = cv.declare(
+    cv.Param('sigma', 'double[]', '1/s, 1/m, 1/m', 'sigma_1..3 of eq (14)', length=3,
+             **_POSITIVE),
+    cv.Param('chi_theta', 'double', '1/s', 'chi_theta, eq (22)', **_POSITIVE),
+    cv.Param('chi_psi', 'double', '1/s', 'chi_psi, eq (22)', **_POSITIVE),
+    cv.Param('chi_vel', 'double[]', '1/s', 'chi_u, chi_q, chi_r', length=3, **_POSITIVE),
+    cv.Param('p2', 'double[]', '', 'p21, p22, p23, eqs (38), (41)', length=3, **_POSITIVE),
+    cv.Param('min_loop_factor', 'double', '', 'lower bound on 1 - K_qq, 1 - K_rr', low=0.0,
+             high=1.0, low_open=True),
+)
+#: Every parameter of ``controller.backstepping``, its ``limits`` sub-section included.
+BACKSTEPPING_PARAMETERS = _OWN_PARAMETERS | cv.nested('limits.', COMMAND_LIMIT_PARAMETERS)
 
 
 @dataclass(frozen=True)
@@ -96,18 +91,10 @@ class BacksteppingParams:
     @classmethod
     def from_config(cls, sec: Mapping,
                     prefix: str = 'controller.backstepping') -> BacksteppingParams:
-        """Validate the ``controller.backstepping`` section."""
-        pos = dict(low=0.0, low_open=True)
-        return cls(
-            sigma=cv.vector(sec, 'sigma', prefix, 3, **pos),
-            chi_theta=cv.number(sec, 'chi_theta', prefix, **pos),
-            chi_psi=cv.number(sec, 'chi_psi', prefix, **pos),
-            chi_vel=cv.vector(sec, 'chi_vel', prefix, 3, **pos),
-            p2=cv.vector(sec, 'p2', prefix, 3, **pos),
-            min_loop_factor=cv.number(sec, 'min_loop_factor', prefix, low=0.0, high=1.0,
-                                      low_open=True),
-            limits=CommandLimits.from_config(cv.section(sec, 'limits', prefix),
-                                             f'{prefix}.limits'))
+        """Validate the ``controller.backstepping`` section (:data:`BACKSTEPPING_PARAMETERS`)."""
+        return cls(**cv.read_section(_OWN_PARAMETERS, sec, prefix),
+                   limits=CommandLimits.from_config(cv.section(sec, 'limits', prefix),
+                                                    f'{prefix}.limits'))
 
 
 @dataclass(frozen=True)
@@ -126,7 +113,7 @@ class ErrorRates(NamedTuple):
     g: tuple[float, float, float]        # R^T t, the path tangent in body axes
 
 
-def error_rates(state: Sequence[float], err: Sequence[float]) -> ErrorRates:
+def error_rates(state: Sequence[float], err: PathErrors) -> ErrorRates:
     """d/dt (s, e, h) of ``guidance.path_errors``, exactly.
 
     (s, e, h) = R^T (eta - eta_d) with R = Rz(psi) Ry(theta) and no roll, so the body angular
@@ -141,8 +128,8 @@ def error_rates(state: Sequence[float], err: Sequence[float]) -> ErrorRates:
     (g ~ (cos theta_e cos psi_e, -cos theta_e sin psi_e, sin theta_e)).
     """
     theta, u, v, w, q, r = state[3], state[5], state[6], state[7], state[8], state[9]
-    s, e, h, psi_e = err[0], err[1], err[2], err[4]
-    theta_f, psi_f_dot, u_r = err[5], err[8], err[9]
+    s, e, h, psi_e = err.s, err.e, err.h, err.psi_e
+    theta_f, psi_f_dot, u_r = err.theta_f, err.psi_f_dot, err.u_r
     ct, st = math.cos(theta), math.sin(theta)
     ctf, stf = math.cos(theta_f), math.sin(theta_f)
     cpe, spe = math.cos(psi_e), math.sin(psi_e)
@@ -225,12 +212,12 @@ class BacksteppingController(Controller):
         self.nominal = nominal
         self.dt = dt
 
-    def initial_state(self, state: Sequence[float], err: Sequence[float]
+    def initial_state(self, state: Sequence[float], err: PathErrors
                       ) -> BacksteppingState:
         """No dynamic state."""
         return BacksteppingState()
 
-    def step(self, z: BacksteppingState, state: Sequence[float], err: Sequence[float]
+    def step(self, z: BacksteppingState, state: Sequence[float], err: PathErrors
              ) -> tuple[BacksteppingState, np.ndarray, np.ndarray]:
         """One control period: eq (14), eq (22) with (40), eqs (24)-(27) without NN/filters."""
         p = self.params
@@ -238,8 +225,9 @@ class BacksteppingController(Controller):
         lim = p.limits
         sig1, sig2, sig3 = p.sigma
         theta, u, v, w, q, r = state[3], state[5], state[6], state[7], state[8], state[9]
-        s, e, h, theta_e, psi_e = err[0], err[1], err[2], err[3], err[4]
-        theta_f, theta_f_dot, psi_f_dot, u_r = err[5], err[7], err[8], err[9]
+        s, e, h, theta_e, psi_e = err.s, err.e, err.h, err.theta_e, err.psi_e
+        theta_f, theta_f_dot = err.theta_f, err.theta_f_dot
+        psi_f_dot, u_r = err.psi_f_dot, err.u_r
         ct, st = math.cos(theta), math.sin(theta)
         tt = st / ct
         ctf, stf = math.cos(theta_f), math.sin(theta_f)

@@ -7,7 +7,8 @@ explicit value owned by the caller (the in-process loop or the ROS node)::
     z, tau, telemetry = controller.step(z, state, err)      # once per control step dt
 
 ``state`` is the measured vehicle state (10 floats) and ``err`` the guidance output of
-``guidance.path_errors`` (11 floats). ``tau`` is the commanded [tau_u, tau_q, tau_r].
+``guidance.path_errors`` (a ``guidance.PathErrors``, read by field name). ``tau`` is the
+commanded [tau_u, tau_q, tau_r].
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
+from auv_nacfb.core.guidance import PathErrors
 
 #: Telemetry every controller publishes first (msg_defs/contract.yaml controller_state).
 COMMON_TELEMETRY = ('u_c', 'theta_c', 'psi_c', 'q_c', 'r_c', 'u_cf', 'theta_cf', 'psi_cf',
@@ -32,11 +35,11 @@ class Controller(abc.ABC):
     telemetry_labels: tuple[str, ...] = COMMON_TELEMETRY
 
     @abc.abstractmethod
-    def initial_state(self, state: Sequence[float], err: Sequence[float]) -> Any:
+    def initial_state(self, state: Sequence[float], err: PathErrors) -> Any:
         """Return the controller state at t = 0, given the first measurement."""
 
     @abc.abstractmethod
-    def step(self, z: Any, state: Sequence[float], err: Sequence[float]
+    def step(self, z: Any, state: Sequence[float], err: PathErrors
              ) -> tuple[Any, np.ndarray, np.ndarray]:
         """(next state, commanded tau (3,), telemetry (len(telemetry_labels),))."""
 

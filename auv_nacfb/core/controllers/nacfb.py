@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_nacfb.core import validate as cv
-from auv_nacfb.core.command_filter import CommandFilter, FilterSpec
+from auv_nacfb.core.command_filter import FILTER_PARAMETERS, FilterConfig
 from auv_nacfb.core.controllers.base import (
     COMMON_TELEMETRY,
     Controller,
@@ -39,52 +39,44 @@ from auv_nacfb.core.controllers.base import (
     scheduled_gains,
     target_velocity_body,
 )
-from auv_nacfb.core.guidance import wrap_angle
-from auv_nacfb.core.rbf import TANH_BOUND, RBFNetwork, adapt_bound, adapt_weights
+from auv_nacfb.core.guidance import PathErrors, wrap_angle
+from auv_nacfb.core.rbf import TANH_BOUND, RBFBank, RBFNetwork, adapt_bound, adapt_weights
 from auv_nacfb.core.vehicle import VehicleParams
 
-INF = math.inf
-
-
-@dataclass(frozen=True)
-class FilterConfig:
-    """Command filter parameters shared by the controllers (eq 16, section V)."""
-
-    omega_n: float
-    zeta: float
-    u_limits: tuple[float, float]
-    theta_limit: float
-    rate_limits: tuple[float, float]
-
-    @classmethod
-    def from_config(cls, sec: Mapping, prefix: str) -> FilterConfig:
-        """Validate ``<controller>.filter``."""
-        u_lim = cv.vector(sec, 'u_limits', prefix, 2)
-        if not u_lim[0] < u_lim[1]:
-            raise cv.ConfigError(f'{prefix}.u_limits', list(u_lim),
-                                 'must be [min, max], min < max')
-        return cls(omega_n=cv.number(sec, 'omega_n', prefix, low=0.0, low_open=True),
-                   zeta=cv.number(sec, 'zeta', prefix, low=0.0, high=1.0, low_open=True),
-                   u_limits=u_lim,
-                   theta_limit=cv.number(sec, 'theta_limit', prefix, low=0.0,
-                                         high=math.pi / 2, low_open=True, high_open=True),
-                   rate_limits=cv.vector(sec, 'qr_limits', prefix, 2, low=0.0, low_open=True))
-
-    def stage1(self, dt: float) -> CommandFilter:
-        """Filter of (u_c, theta_c, psi_c), with the magnitude limits on u and theta."""
-        return CommandFilter(FilterSpec(
-            omega_n=np.full(3, self.omega_n), zeta=np.full(3, self.zeta),
-            lower=np.array((self.u_limits[0], -self.theta_limit, -INF)),
-            upper=np.array((self.u_limits[1], self.theta_limit, INF)),
-            rate_limit=np.full(3, INF)), dt)
-
-    def stage2(self, dt: float) -> CommandFilter:
-        """Filter of (q_c, r_c), with magnitude limits on the angular rates."""
-        q_max, r_max = self.rate_limits
-        return CommandFilter(FilterSpec(
-            omega_n=np.full(2, self.omega_n), zeta=np.full(2, self.zeta),
-            lower=np.array((-q_max, -r_max)), upper=np.array((q_max, r_max)),
-            rate_limit=np.full(2, INF)), dt)
+_POSITIVE = dict(low=0.0, low_open=True)
+_NONNEG = dict(low=0.0)
+_OWN_PARAMETERS = cv.declare(
+    cv.Param('sigma', 'double[]', '1/s, 1/m, 1/m', 'sigma_1..3 of eq (14)', length=3,
+             **_POSITIVE),
+    cv.Param('chi_pos', 'double[]', '1/s', 'chi_s, chi_e, chi_h, eqs (19), (31)', length=3,
+             **_POSITIVE),
+    cv.Param('chi_theta', 'double', '1/s', 'chi_theta, eqs (22), (35)', **_POSITIVE),
+    cv.Param('chi_psi', 'double', '1/s', 'chi_psi, eqs (22), (35)', **_POSITIVE),
+    cv.Param('chi_vel', 'double[]', '1/s', 'chi_u, chi_q, chi_r, eqs (25)-(27)', length=3,
+             **_POSITIVE),
+    cv.Param('chi_int', 'double[]', '1/s^2', 'chi_iu, chi_iq, chi_ir (integral)', length=3,
+             **_NONNEG),
+    cv.Param('p2', 'double[]', '', 'p21, p22, p23, eqs (40)-(41)', length=3, **_POSITIVE),
+    cv.Param('rbf_centres', 'double[]', '', 'RBF centres mu_n, eq (1)'),
+    cv.Param('rbf_width', 'double', '', 'RBF width lambda_n, eq (1)', **_POSITIVE),
+    cv.Param('lambda_w', 'double[]', '', 'weight adaptation gains, eqs (25)-(27)', length=3,
+             **_NONNEG),
+    cv.Param('delta', 'double[]', '', 'weight leakage (sigma modification)', length=3,
+             **_NONNEG),
+    cv.Param('lambda_eta', 'double[]', '', 'robust-bound adaptation gains', length=3,
+             **_NONNEG),
+    cv.Param('kappa', 'double[]', '', 'robust-bound leakage', length=3, **_NONNEG),
+    cv.Param('eta0', 'double[]', 'N, N m, N m', 'initial robust bounds', length=3, **_NONNEG),
+    cv.Param('mu', 'double[]', 'm/s, rad/s, rad/s', 'tanh widths of the robust terms',
+             length=3, **_POSITIVE),
+    cv.Param('anti_windup', 'bool', '', 'conditional integration (D10)'),
+    cv.Param('coupling_limit', 'number|string', '',
+             'rho of the |s|-scheduled sigma_2,3 (D4); .inf = paper', **_POSITIVE),
+    cv.Param('lyapunov_scale', 'number|string', 'm',
+             'Delta of the bounded V1 (D8); .inf = paper', **_POSITIVE),
+)
+#: Every parameter of ``controller.nacfb``, its ``filter`` sub-section included.
+NACFB_PARAMETERS = _OWN_PARAMETERS | cv.nested('filter.', FILTER_PARAMETERS)
 
 
 @dataclass(frozen=True)
@@ -113,37 +105,10 @@ class NacfbParams:
 
     @classmethod
     def from_config(cls, sec: Mapping, prefix: str = 'controller.nacfb') -> NacfbParams:
-        """Validate the ``controller.nacfb`` section."""
-        pos = dict(low=0.0, low_open=True)
-        return cls(
-            sigma=cv.vector(sec, 'sigma', prefix, 3, **pos),
-            chi_pos=cv.vector(sec, 'chi_pos', prefix, 3, **pos),
-            chi_theta=cv.number(sec, 'chi_theta', prefix, **pos),
-            chi_psi=cv.number(sec, 'chi_psi', prefix, **pos),
-            chi_vel=cv.vector(sec, 'chi_vel', prefix, 3, **pos),
-            chi_int=cv.vector(sec, 'chi_int', prefix, 3, low=0.0),
-            p2=cv.vector(sec, 'p2', prefix, 3, **pos),
-            rbf_centres=cv.number_list(sec, 'rbf_centres', prefix),
-            rbf_width=cv.number(sec, 'rbf_width', prefix, **pos),
-            lambda_w=cv.vector(sec, 'lambda_w', prefix, 3, low=0.0),
-            delta=cv.vector(sec, 'delta', prefix, 3, low=0.0),
-            lambda_eta=cv.vector(sec, 'lambda_eta', prefix, 3, low=0.0),
-            kappa=cv.vector(sec, 'kappa', prefix, 3, low=0.0),
-            eta0=cv.vector(sec, 'eta0', prefix, 3, low=0.0),
-            mu=cv.vector(sec, 'mu', prefix, 3, **pos),
-            anti_windup=cv.boolean(sec, 'anti_windup', prefix),
-            coupling_limit=_positive_or_inf(sec, 'coupling_limit', prefix),
-            lyapunov_scale=_positive_or_inf(sec, 'lyapunov_scale', prefix),
-            filter=FilterConfig.from_config(cv.section(sec, 'filter', prefix),
-                                            f'{prefix}.filter'))
-
-
-def _positive_or_inf(sec: Mapping, key: str, prefix: str) -> float:
-    """Read a number > 0, or .inf (YAML) / 'inf' meaning 'as in the paper'."""
-    value = sec.get(key)
-    if value in ('inf', '.inf') or (isinstance(value, float) and value == INF):
-        return INF
-    return cv.number(sec, key, prefix, low=0.0, low_open=True)
+        """Validate the ``controller.nacfb`` section (:data:`NACFB_PARAMETERS`)."""
+        return cls(**cv.read_section(_OWN_PARAMETERS, sec, prefix),
+                   filter=FilterConfig.from_config(cv.section(sec, 'filter', prefix),
+                                                   f'{prefix}.filter'))
 
 
 @dataclass(frozen=True)
@@ -176,24 +141,14 @@ class NacfbController(Controller):
         widths = np.full(len(centres), params.rbf_width)
         # Network inputs, section III.C: x_u = [u, v, w, q, r, u_cf_dot],
         # x_q = [u, w, q, theta, q_cf_dot], x_r = [u, v, r, r_cf_dot].
-        self.nets = (RBFNetwork(centres, widths, 6), RBFNetwork(centres, widths, 5),
-                     RBFNetwork(centres, widths, 4))
+        self.networks = RBFBank((RBFNetwork(centres, widths, 6), RBFNetwork(centres, widths, 5),
+                                 RBFNetwork(centres, widths, 4)))
         self._mass = (nominal.m11, nominal.m55, nominal.m66)
         self._tau_max = tuple(nominal.tau_max)
         self._lambda_w = np.array(params.lambda_w)[:, None]
         self._delta = np.array(params.delta)[:, None]
-        # |x - mu_n 1|^2 = |x|^2 - 2 mu_n sum(x) + p mu_n^2, the three networks stacked
-        self._centres = centres[None, :]
-        self._p_c2 = np.array([[net.n_inputs] for net in self.nets]) * centres[None, :] ** 2
-        self._inv_w2 = 1.0 / widths[None, :] ** 2
 
-    def _basis(self, inputs: tuple[tuple[float, ...], ...]) -> np.ndarray:
-        """xi(x_u), xi(x_q), xi(x_r) of eq (1) as rows of a (3, k) array."""
-        sq = np.array([[math.fsum(v * v for v in x)] for x in inputs])
-        total = np.array([[math.fsum(x)] for x in inputs])
-        return np.exp(-(sq - 2.0 * total * self._centres + self._p_c2) * self._inv_w2)
-
-    def initial_state(self, state: Sequence[float], err: Sequence[float]) -> NacfbState:
+    def initial_state(self, state: Sequence[float], err: PathErrors) -> NacfbState:
         """Bumpless start: filters at rest on the measured u, theta_e, psi_e, q, r.
 
         Compensations, integrals and weights start at zero and the robust bounds at eta_0.
@@ -201,19 +156,19 @@ class NacfbController(Controller):
         p = self.params
         k = len(p.rbf_centres)
         return NacfbState(
-            filter1=self.filter1.initial_state(np.array((state[5], err[3], err[4]))).tolist(),
-            filter2=self.filter2.initial_state(np.array((state[8], state[9]))).tolist(),
+            filter1=self.filter1.initial_state(np.array((state[5], err.theta_e, err.psi_e))),
+            filter2=self.filter2.initial_state(np.array((state[8], state[9]))),
             alpha=np.zeros(5), integral=np.zeros(3), weights=np.zeros((3, k)),
             eta=np.array(p.eta0, dtype=float))
 
-    def step(self, z: NacfbState, state: Sequence[float], err: Sequence[float]
+    def step(self, z: NacfbState, state: Sequence[float], err: PathErrors
              ) -> tuple[NacfbState, np.ndarray, np.ndarray]:
         """One control period: eqs (14), (16), (22), (25)-(27), (31), (35), (40), (41)."""
         p = self.params
         dt = self.dt
         theta, u, v, w, q, r = state[3], state[5], state[6], state[7], state[8], state[9]
-        s, e, h, theta_e, psi_e = err[0], err[1], err[2], err[3], err[4]
-        theta_f_dot, psi_f_dot, u_r = err[7], err[8], err[9]
+        s, e, h, theta_e, psi_e = err.s, err.e, err.h, err.theta_e, err.psi_e
+        theta_f_dot, psi_f_dot, u_r = err.theta_f_dot, err.psi_f_dot, err.u_r
         cos_theta = math.cos(theta)
 
         # --- position stage: eq (14) and the stage-1 command filter (16)
@@ -222,7 +177,7 @@ class NacfbController(Controller):
                                                         sigma_3)
         cmd1 = [u_c, theta_c, psi_c]
         (u_cf, theta_cf, psi_cf), (u_cf_dot, theta_cf_dot, psi_cf_dot), _ = (
-            self.filter1.outputs_list(z.filter1, cmd1))
+            self.filter1.outputs(z.filter1, cmd1))
         theta_t = theta_e - theta_cf                       # th~
         psi_t = wrap_angle(psi_e - psi_cf)                 # ps~
         b_theta, b_psi = coupling_vectors(theta_e, psi_e, theta_cf, psi_cf, u_r)
@@ -238,13 +193,13 @@ class NacfbController(Controller):
         q_c = theta_f_dot + theta_cf_dot - p.chi_theta * theta_t - theta_bs
         r_c = (psi_f_dot + psi_cf_dot - p.chi_psi * psi_t - psi_bs) * cos_theta
         cmd2 = [q_c, r_c]
-        (q_cf, r_cf), (q_cf_dot, r_cf_dot), _ = self.filter2.outputs_list(z.filter2, cmd2)
+        (q_cf, r_cf), (q_cf_dot, r_cf_dot), _ = self.filter2.outputs(z.filter2, cmd2)
 
         # --- velocity stage: eqs (25)-(27) with the robust terms (40)-(41)
         err_vel = (u - u_cf, q - q_cf, r - r_cf)            # u~, q~, r~
         robust = (g * v_s / p.p2[0], v_theta / p.p2[1], v_psi / (p.p2[2] * cos_theta))
-        xi = self._basis(((u, v, w, q, r, u_cf_dot), (u, w, q, theta, q_cf_dot),
-                          (u, v, r, r_cf_dot)))
+        xi = self.networks.basis(((u, v, w, q, r, u_cf_dot), (u, w, q, theta, q_cf_dot),
+                                  (u, v, r, r_cf_dot)))
         estimate = (z.weights * xi).sum(axis=1).tolist()    # W_hat xi(x_k) ~ zeta_k, eq (29)
         eta = z.eta.tolist()
         integral = z.integral.tolist()
@@ -282,8 +237,8 @@ class NacfbController(Controller):
         d_alpha = np.array((da_s, da_e, da_h, da_theta, da_psi))
 
         z_next = NacfbState(
-            filter1=self.filter1.step_list(z.filter1, cmd1),
-            filter2=self.filter2.step_list(z.filter2, cmd2),
+            filter1=self.filter1.step(z.filter1, cmd1),
+            filter2=self.filter2.step(z.filter2, cmd2),
             alpha=z.alpha + dt * d_alpha,
             integral=z.integral + dt * np.array(d_integral),
             weights=z.weights + dt * d_weights,

@@ -35,7 +35,7 @@ underactuated UUV); the equations are derived here, see docs/comparison_controll
    rho_restoring on the restoring moment, and an absolute disturbance bound d_max (see
    :func:`model_error_bound`). The controller never sees the true f_k or d.
 
-The controller knows the nominal model of :func:`auv_nacfb.core.controllers.nominal_model`
+The controller knows the nominal model of :meth:`auv_nacfb.core.vehicle.VehicleParams.nominal`
 (inertias, damping coefficients, restoring moment) and the actuator limits.
 """
 
@@ -48,14 +48,41 @@ from dataclasses import dataclass
 import numpy as np
 
 from auv_nacfb.core import validate as cv
+from auv_nacfb.core.command_filter import FILTER_PARAMETERS, FilterConfig
 from auv_nacfb.core.controllers.base import (
     COMMON_TELEMETRY,
     Controller,
     position_virtual_controls,
 )
-from auv_nacfb.core.controllers.nacfb import FilterConfig
-from auv_nacfb.core.guidance import wrap_angle
+from auv_nacfb.core.guidance import PathErrors, wrap_angle
 from auv_nacfb.core.vehicle import VehicleParams, unknown_dynamics
+
+_POSITIVE = dict(low=0.0, low_open=True)
+_NONNEG = dict(low=0.0)
+_OWN_PARAMETERS = cv.declare(
+    cv.Param('sigma', 'double[]', '1/s, 1/m, 1/m', 'sigma_1..3 of eq (14)', length=3,
+             **_POSITIVE),
+    cv.Param('lambda_u', 'double', '1/s', 'integral weight of S_u', **_NONNEG),
+    cv.Param('c_theta', 'double', '1/s', 'pitch surface slope', **_POSITIVE),
+    cv.Param('c_psi', 'double', '1/s', 'heading surface slope', **_POSITIVE),
+    cv.Param('reaching_gain', 'double[]', '1/s', 'exponential reaching law gains', length=3,
+             **_NONNEG),
+    cv.Param('boundary_layer', 'double[]', 'm/s, rad/s, rad/s', 'tanh(S/phi) widths',
+             length=3, **_POSITIVE),
+    cv.Param('switching_margin', 'double[]', 'N, N m, N m',
+             'switching gain above the model-error bound', length=3, **_NONNEG),
+    cv.Param('disturbance_bound', 'double[]', 'N, N m, N m', 'assumed |d| bound', length=3,
+             **_NONNEG),
+    cv.Param('rho_damping', 'double', '', 'relative damping model error bound', low=0.0,
+             high=10.0),
+    cv.Param('rho_inertia', 'double', '', 'relative inertia model error bound', low=0.0,
+             high=1.0, high_open=True),
+    cv.Param('rho_restoring', 'double', '', 'relative restoring error bound', low=0.0,
+             high=10.0),
+    cv.Param('anti_windup', 'bool', '', 'conditional integration'),
+)
+#: Every parameter of ``controller.smc``, its ``filter`` sub-section included.
+SMC_PARAMETERS = _OWN_PARAMETERS | cv.nested('filter.', FILTER_PARAMETERS)
 
 
 @dataclass(frozen=True)
@@ -78,24 +105,10 @@ class SmcParams:
 
     @classmethod
     def from_config(cls, sec: Mapping, prefix: str = 'controller.smc') -> SmcParams:
-        """Validate the ``controller.smc`` section."""
-        pos = dict(low=0.0, low_open=True)
-        return cls(
-            sigma=cv.vector(sec, 'sigma', prefix, 3, **pos),
-            lambda_u=cv.number(sec, 'lambda_u', prefix, low=0.0),
-            c_theta=cv.number(sec, 'c_theta', prefix, **pos),
-            c_psi=cv.number(sec, 'c_psi', prefix, **pos),
-            reaching_gain=cv.vector(sec, 'reaching_gain', prefix, 3, low=0.0),
-            boundary_layer=cv.vector(sec, 'boundary_layer', prefix, 3, **pos),
-            switching_margin=cv.vector(sec, 'switching_margin', prefix, 3, low=0.0),
-            disturbance_bound=cv.vector(sec, 'disturbance_bound', prefix, 3, low=0.0),
-            rho_damping=cv.number(sec, 'rho_damping', prefix, low=0.0, high=10.0),
-            rho_inertia=cv.number(sec, 'rho_inertia', prefix, low=0.0, high=1.0,
-                                  high_open=True),
-            rho_restoring=cv.number(sec, 'rho_restoring', prefix, low=0.0, high=10.0),
-            anti_windup=cv.boolean(sec, 'anti_windup', prefix),
-            filter=FilterConfig.from_config(cv.section(sec, 'filter', prefix),
-                                            f'{prefix}.filter'))
+        """Validate the ``controller.smc`` section (:data:`SMC_PARAMETERS`)."""
+        return cls(**cv.read_section(_OWN_PARAMETERS, sec, prefix),
+                   filter=FilterConfig.from_config(cv.section(sec, 'filter', prefix),
+                                                   f'{prefix}.filter'))
 
 
 @dataclass(frozen=True)
@@ -162,21 +175,22 @@ class SmcController(Controller):
         self._tau_max = tuple(nominal.tau_max)
         self._q_max, self._r_max = params.filter.rate_limits
 
-    def initial_state(self, state: Sequence[float], err: Sequence[float]) -> SmcState:
+    def initial_state(self, state: Sequence[float], err: PathErrors) -> SmcState:
         """Command filter at rest on the first commands; integral zero."""
-        s, e, h, u_r = err[0], err[1], err[2], err[9]
+        s, e, h, u_r = err.s, err.e, err.h, err.u_r
         cmd = position_virtual_controls(s, e, h, u_r, *self.params.sigma)
-        return SmcState(filter1=self.filter1.initial_state(np.array(cmd)).tolist(),
+        return SmcState(filter1=self.filter1.initial_state(np.array(cmd)),
                         integral_u=0.0)
 
-    def step(self, z: SmcState, state: Sequence[float], err: Sequence[float]
+    def step(self, z: SmcState, state: Sequence[float], err: PathErrors
              ) -> tuple[SmcState, np.ndarray, np.ndarray]:
         """One control period: eq (14), the command filter (16), surfaces, eq (4) nominal."""
         p = self.params
         n = self.nominal
         theta, u, v, w, q, r = state[3], state[5], state[6], state[7], state[8], state[9]
-        s, e, h, theta_e, psi_e = err[0], err[1], err[2], err[3], err[4]
-        theta_f, psi_f, theta_f_dot, psi_f_dot, u_r = err[5], err[6], err[7], err[8], err[9]
+        s, e, h, theta_e, psi_e = err.s, err.e, err.h, err.theta_e, err.psi_e
+        theta_f, psi_f, u_r = err.theta_f, err.psi_f, err.u_r
+        theta_f_dot, psi_f_dot = err.theta_f_dot, err.psi_f_dot
         cos_theta = math.cos(theta)
         sin_theta = math.sin(theta)
         tan_theta = sin_theta / cos_theta
@@ -185,7 +199,7 @@ class SmcController(Controller):
         u_c, theta_c, psi_c = position_virtual_controls(s, e, h, u_r, *p.sigma)
         cmd1 = [u_c, theta_c, psi_c]
         (u_d, theta_cf, psi_cf), (u_d_dot, theta_cf_dot, psi_cf_dot), (
-            _, theta_cf_ddot, psi_cf_ddot) = self.filter1.outputs_list(z.filter1, cmd1)
+            _, theta_cf_ddot, psi_cf_ddot) = self.filter1.outputs(z.filter1, cmd1)
         theta_d_dot = theta_f_dot + theta_cf_dot        # theta_F_ddot = 0 (see module doc)
         psi_d_dot = psi_f_dot + psi_cf_dot
         theta_err = theta_e - theta_cf                    # theta - theta_d
@@ -240,7 +254,7 @@ class SmcController(Controller):
         # (d tau_u / d eps_u < 0, so integrating grows |tau_u| when tau_u and u~ differ in sign)
         if p.anti_windup and abs(tau[0]) > self._tau_max[0] and tau[0] * u_t < 0.0:
             d_integral = 0.0
-        z_next = SmcState(filter1=self.filter1.step_list(z.filter1, cmd1),
+        z_next = SmcState(filter1=self.filter1.step(z.filter1, cmd1),
                           integral_u=z.integral_u + self.dt * d_integral)
         telemetry = np.array((
             u_c, theta_c, psi_c, q_c, r_c, u_d, theta_cf, psi_cf, q_c, r_c,
