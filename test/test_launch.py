@@ -30,11 +30,11 @@ from auv_nacfb.launch import (
     EXIT_USAGE,
     LaunchError,
     NodeSpec,
-    clean_fastdds_segments,
     format_parameter,
     parse_launch_file,
     parse_launch_text,
 )
+from auv_nacfb.launch.fastdds_shm import clean_fastdds_segments
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / 'config' / 'paper_spiral.launch.yaml'

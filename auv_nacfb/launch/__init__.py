@@ -70,7 +70,6 @@ clean`` uses. Nothing else in ``/dev/shm`` is touched.
 from __future__ import annotations
 
 import argparse
-import fcntl
 import json
 import os
 import re
@@ -87,6 +86,8 @@ from typing import Any, TextIO
 
 import yaml
 
+from auv_nacfb.launch.fastdds_shm import clean_fastdds_segments, fastdds_locks_of
+
 PACKAGE_NAME = 'auv_nacfb'
 EXIT_OK = 0
 EXIT_NODE_FAILED = 1
@@ -98,7 +99,6 @@ DEFAULT_SIGKILL_TIMEOUT = 5.0  # s
 POLL_INTERVAL = 0.05           # s, how often the supervisor looks at its children
 SHM_REFRESH_INTERVAL = 1.0     # s, how often it re-reads the children's /dev/shm files
 ESCALATED_GRACE = 0.2          # s, grace after a second launcher signal
-SHM_DIR = Path('/dev/shm')
 
 ENTRY_KINDS = ('arg', 'node')
 ARG_KEYS = ('name', 'default', 'description', 'choice')
@@ -541,69 +541,6 @@ def resolve_executable(node: NodeSpec, exec_dirs: Sequence[str | Path] = ()) -> 
     looked = ', '.join(str(c) for c in candidates) or 'nowhere (package not in the ament index)'
     raise LaunchError(f"node '{node.name}': executable '{node.executable}' of package "
                       f"'{node.package}' not found; looked in {looked}")
-
-
-# --- Fast DDS shared memory --------------------------------------------------------------
-
-def fastdds_locks_of(pid: int) -> set[str]:
-    """Names of the Fast DDS ``_el`` lock files in /dev/shm that process ``pid`` holds open."""
-    names = set()
-    fd_dir = Path(f'/proc/{pid}/fd')
-    try:
-        entries = list(fd_dir.iterdir())
-    except OSError:
-        return names
-    for entry in entries:
-        try:
-            target = os.readlink(entry)
-        except OSError:
-            continue
-        path = Path(target)
-        if path.parent == SHM_DIR and path.name.startswith('fastdds_') \
-                and path.name.endswith('_el'):
-            names.add(path.name)
-    return names
-
-
-def _lock_is_free(path: Path) -> bool:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        return False
-    else:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        return True
-    finally:
-        os.close(fd)
-
-
-def clean_fastdds_segments(lock_names: set[str], shm_dir: Path = SHM_DIR) -> list[str]:
-    """Remove the segments of ``lock_names`` whose lock no process holds any more.
-
-    For each ``<segment>_el`` whose ``flock`` is free: ``<segment>``, ``<segment>_el`` and
-    ``sem.<segment>_mutex``. Returns the names removed.
-    """
-    removed = []
-    for lock_name in sorted(lock_names):
-        if not (lock_name.startswith('fastdds_') and lock_name.endswith('_el')):
-            continue
-        lock = shm_dir / lock_name
-        if not lock.exists() or not _lock_is_free(lock):
-            continue
-        segment = lock_name[:-len('_el')]
-        for name in (segment, f'sem.{segment}_mutex', lock_name):
-            try:
-                (shm_dir / name).unlink()
-                removed.append(name)
-            except FileNotFoundError:
-                pass
-            except OSError:
-                pass
-    return removed
 
 
 # --- supervision -----------------------------------------------------------------------------
