@@ -28,6 +28,8 @@ from auv_nacfb.launch import (
     EXIT_SIGINT,
     EXIT_SIGTERM,
     EXIT_USAGE,
+)
+from auv_nacfb.launch.description import (
     LaunchError,
     NodeSpec,
     format_parameter,
