@@ -22,13 +22,6 @@ import pytest
 
 from auv_nacfb import cli
 from auv_nacfb.config import find_share_file
-from auv_nacfb.launch import (
-    EXIT_NODE_FAILED,
-    EXIT_OK,
-    EXIT_SIGINT,
-    EXIT_SIGTERM,
-    EXIT_USAGE,
-)
 from auv_nacfb.launch.description import (
     LaunchError,
     NodeSpec,
@@ -37,6 +30,13 @@ from auv_nacfb.launch.description import (
     parse_launch_text,
 )
 from auv_nacfb.launch.fastdds_shm import clean_fastdds_segments
+from auv_nacfb.launch.supervisor import (
+    EXIT_NODE_FAILED,
+    EXIT_OK,
+    EXIT_SIGINT,
+    EXIT_SIGTERM,
+    EXIT_USAGE,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / 'config' / 'paper_spiral.launch.yaml'
