@@ -7,6 +7,7 @@ directory; every process is accounted for (and killed by PID in a ``finally``).
 
 from __future__ import annotations
 
+import ast
 import fcntl
 import json
 import os
@@ -21,7 +22,9 @@ from pathlib import Path
 import pytest
 
 from auv_nacfb import cli
+from auv_nacfb import launch as launch_package
 from auv_nacfb.config import find_share_file
+from auv_nacfb.launch import command
 from auv_nacfb.launch.description import (
     LaunchError,
     NodeSpec,
@@ -41,6 +44,40 @@ from auv_nacfb.launch.supervisor import (
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / 'config' / 'paper_spiral.launch.yaml'
 SHARE = find_share_file('package.xml').parent
+
+
+# The launch modules import one way: description <- supervisor <- command; fastdds_shm
+# imports none of them.
+LAUNCH_IMPORTS = {
+    'description': set(),
+    'fastdds_shm': set(),
+    'supervisor': {'description', 'fastdds_shm'},
+    'command': {'description', 'supervisor'},
+}
+
+
+# --- the package's shape -----------------------------------------------------------------
+
+@pytest.mark.parametrize('module', sorted(LAUNCH_IMPORTS))
+def test_the_launch_modules_import_one_way(module):
+    """Each module of auv_nacfb/launch imports only the launch modules below it."""
+    path = ROOT / 'auv_nacfb' / 'launch' / f'{module}.py'
+    imported = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+        if isinstance(node, ast.Import):
+            imported |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            imported |= {f'{node.module}.{alias.name}' for alias in node.names}
+    allowed = {f'auv_nacfb.launch.{name}' for name in LAUNCH_IMPORTS[module]}
+    wrong = {name for name in imported if name.startswith('auv_nacfb.launch')
+             and not any(name.startswith(f'{ok}.') for ok in allowed)}
+    assert not wrong, f'{module} imports {sorted(wrong)}'
+
+
+def test_the_package_re_exports_the_command():
+    """cli.py and experiment.py call launch.add_arguments and launch.run."""
+    assert (launch_package.add_arguments, launch_package.run, launch_package.main) == (
+        command.add_arguments, command.run, command.main)
 
 
 # --- the demo launch file ----------------------------------------------------------------
