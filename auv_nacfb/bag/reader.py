@@ -10,6 +10,9 @@ Messages whose bytes have the writer's fixed layout are decoded with numpy in on
 other message falls back to rosbags' deserialiser. Topics other than the run's (the viewer
 topics ``/tf``, ``/tf_static``, ``/auv/markers``, ``/auv/trail``, or anything else) are
 counted in :attr:`RunBag.topic_counts` but not read.
+
+:func:`resolve_bag_path` finds the rosbag2 directory of what a user names (the
+directory, its ``.mcap`` or a run directory holding ``bag/``).
 """
 
 from __future__ import annotations
@@ -61,6 +64,53 @@ class RunBag:
     topic_counts: dict[str, int]
 
 
+#: The last 8 bytes of a complete ``.mcap`` (its footer's closing magic).
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+def resolve_bag_path(path: str | Path) -> Path:
+    """Return the rosbag2 directory of ``path`` (the directory, its .mcap, or a run directory).
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` does not exist.
+    ValueError
+        If it is no rosbag2 directory; a directory with an ``.mcap`` but no
+        ``metadata.yaml`` (a killed writer) is pointed to ``auv-nacfb bag recover``.
+    """
+    given = Path(path)
+    if not given.exists():
+        raise FileNotFoundError(f'{given}: no such file or directory')
+    bag = given.parent if given.is_file() and given.suffix == '.mcap' else given
+    if not bag.is_dir():
+        raise ValueError(f'{given} is not a bag: expected a rosbag2 directory or its .mcap')
+    if not (bag / 'metadata.yaml').is_file() and (bag / 'bag' / 'metadata.yaml').is_file():
+        bag = bag / 'bag'
+    if (bag / 'metadata.yaml').is_file():
+        for mcap in sorted(bag.glob('*.mcap')):
+            with mcap.open('rb') as stream:
+                stream.seek(max(0, mcap.stat().st_size - len(MCAP_MAGIC)))
+                if stream.read() != MCAP_MAGIC:
+                    raise ValueError(f'{mcap} has no MCAP footer (its writer was probably '
+                                     'killed; metadata.yaml is stale): `auv-nacfb bag recover '
+                                     f'{bag}` rewrites it into a readable bag')
+        return bag
+    if any(bag.glob('*.mcap')):
+        raise ValueError(f'{bag} has an .mcap file but no metadata.yaml: its writer was '
+                         f'probably killed; `auv-nacfb bag recover {bag}` rewrites it into a '
+                         'readable bag')
+    raise ValueError(f'{given} is not a rosbag2 directory (no metadata.yaml, no .mcap)')
+
+
+def bag_metadata_yaml(bag: Path) -> dict:
+    """Return ``rosbag2_bagfile_information`` of ``bag/metadata.yaml``."""
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text(encoding='utf-8'))
+    if not isinstance(info, dict) or 'rosbag2_bagfile_information' not in info:
+        raise ValueError(f'{bag}/metadata.yaml has no rosbag2_bagfile_information')
+    return info['rosbag2_bagfile_information']
+
+
 def _bag_error(path: Path, what: str) -> ValueError:
     return ValueError(f'{path} is not a readable auv_nacfb run bag: {what}')
 
@@ -81,9 +131,28 @@ def _stamp_ns(header: Any) -> int:
     return int(header.stamp.sec) * _NS_PER_S + int(header.stamp.nanosec)
 
 
-def _decode_odometry(reader: AnyReader, msgtype: str, raws: list[bytes]
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Odometry -> stamps (K,) ns, pose (K, 7) xyz + quaternion xyzw, twist (K, 6)."""
+def decode_odometry(reader: AnyReader, msgtype: str, raws: list[bytes]
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Decode nav_msgs/Odometry messages: stamps, poses and twists.
+
+    Messages with the writer's fixed layout are decoded with numpy in one go, others with
+    the reader's deserialiser.
+
+    Parameters
+    ----------
+    reader : AnyReader
+        The open reader of the bag (deserialises the first message and any other layout).
+    msgtype : str
+        The connection's message type, ``nav_msgs/msg/Odometry``.
+    raws : list of bytes
+        The serialised messages (at least one).
+
+    Returns
+    -------
+    (np.ndarray, np.ndarray, np.ndarray)
+        Header stamps (K,) int64 ns; pose (K, 7): x, y, z (m) and the quaternion x, y, z,
+        w; twist (K, 6): linear x, y, z (m/s) and angular x, y, z (rad/s).
+    """
     first = reader.deserialize(raws[0], msgtype)
     slots = _fast(odometry_layout(first.header.frame_id, first.child_frame_id), raws)
     if slots is not None:
@@ -100,9 +169,28 @@ def _decode_odometry(reader: AnyReader, msgtype: str, raws: list[bytes]
     return stamps, pose, twist
 
 
-def _decode_wrench(reader: AnyReader, msgtype: str, raws: list[bytes]
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """WrenchStamped -> stamps (K,) ns, wrench (K, 6) force xyz, torque xyz."""
+def decode_wrench(reader: AnyReader, msgtype: str, raws: list[bytes]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Decode geometry_msgs/WrenchStamped messages: stamps and wrenches.
+
+    Messages with the writer's fixed layout are decoded with numpy in one go, others with
+    the reader's deserialiser.
+
+    Parameters
+    ----------
+    reader : AnyReader
+        The open reader of the bag.
+    msgtype : str
+        The connection's message type, ``geometry_msgs/msg/WrenchStamped``.
+    raws : list of bytes
+        The serialised messages (at least one).
+
+    Returns
+    -------
+    (np.ndarray, np.ndarray)
+        Header stamps (K,) int64 ns; wrench (K, 6): force x, y, z (N) and torque x, y, z
+        (N m).
+    """
     first = reader.deserialize(raws[0], msgtype)
     slots = _fast(wrench_stamped_layout(first.header.frame_id), raws)
     if slots is not None:
@@ -117,9 +205,34 @@ def _decode_wrench(reader: AnyReader, msgtype: str, raws: list[bytes]
     return stamps, wrench
 
 
-def _decode_array(reader: AnyReader, msgtype: str, raws: list[bytes], where: str
-                  ) -> tuple[tuple[str, ...], np.ndarray]:
-    """Float64MultiArray -> labels of dim[0], data (K, n)."""
+def decode_array(reader: AnyReader, msgtype: str, raws: list[bytes], where: str
+                 ) -> tuple[tuple[str, ...], np.ndarray]:
+    """Decode std_msgs/Float64MultiArray messages labelled by their first layout dimension.
+
+    The labels are the comma-separated ``layout.dim[0].label`` of the first message.
+
+    Parameters
+    ----------
+    reader : AnyReader
+        The open reader of the bag.
+    msgtype : str
+        The connection's message type, ``std_msgs/msg/Float64MultiArray``.
+    raws : list of bytes
+        The serialised messages (at least one).
+    where : str
+        What the messages are (e.g. ``'BAG TOPIC'``), to start the error messages.
+
+    Returns
+    -------
+    (tuple of str, np.ndarray)
+        The n labels and the data (K, n).
+
+    Raises
+    ------
+    ValueError
+        If the first message has not exactly one layout dimension, or a message's number of
+        values differs from the number of labels.
+    """
     first = reader.deserialize(raws[0], msgtype)
     if len(first.layout.dim) != 1:
         raise ValueError(f'{where}: expected one layout dimension, got {len(first.layout.dim)}')
@@ -215,8 +328,8 @@ def read_run_bag(path: str | Path, contract: Contract | None = None) -> RunBag:
             run = _rebuild(reader, spec, types, raws, times, bag_path)
             metadata = _metadata(reader, raws, spec['run_info'].name,
                                  types.get(spec['run_info'].name, ''), bag_path)
-            desired_path = _desired_path(reader, raws.get(spec['desired_path'].name),
-                                         types.get(spec['desired_path'].name, ''))
+            desired_path = decode_desired_path(reader, raws.get(spec['desired_path'].name),
+                                               types.get(spec['desired_path'].name, ''))
     except AnyReaderError as err:
         raise _bag_error(bag_path, str(err)) from None
     run.metadata = metadata
@@ -224,7 +337,24 @@ def read_run_bag(path: str | Path, contract: Contract | None = None) -> RunBag:
                   topic_counts=dict(counts))
 
 
-def _desired_path(reader: AnyReader, raws: list[bytes] | None, msgtype: str) -> np.ndarray:
+def decode_desired_path(reader: AnyReader, raws: list[bytes] | None, msgtype: str
+                        ) -> np.ndarray:
+    """Decode the desired path: the points of the last nav_msgs/Path message.
+
+    Parameters
+    ----------
+    reader : AnyReader
+        The open reader of the bag.
+    raws : list of bytes or None
+        The serialised ``/auv/desired_path`` messages; None or empty if the bag has none.
+    msgtype : str
+        The connection's message type, ``nav_msgs/msg/Path``.
+
+    Returns
+    -------
+    np.ndarray
+        (M, 3) positions x, y, z of the last message's poses, m ((0, 3) without messages).
+    """
     if not raws:
         return np.empty((0, 3))
     poses = reader.deserialize(raws[-1], msgtype).poses
@@ -238,7 +368,7 @@ def _desired_path(reader: AnyReader, raws: list[bytes] | None, msgtype: str) -> 
 def _rebuild(reader: AnyReader, spec: dict, types: dict[str, str], raws: dict[str, list[bytes]],
              times: dict[str, list[int]], bag_path: Path) -> RunLog:
     odom = spec['odom'].name
-    stamps, pose, twist = _decode_odometry(reader, types[odom], raws[odom])
+    stamps, pose, twist = decode_odometry(reader, types[odom], raws[odom])
     order = np.argsort(stamps, kind='stable')
     stamps, pose, twist = stamps[order], pose[order], twist[order]
     # A lockstep plant re-publishes a step whose inputs timed out: the same stamp, the same
@@ -250,7 +380,7 @@ def _rebuild(reader: AnyReader, spec: dict, types: dict[str, str], raws: dict[st
     telemetry_labels: tuple[str, ...] = ()
     telemetry = None
     if raws.get(state_topic):
-        labels, telemetry = _decode_array(reader, types[state_topic], raws[state_topic],
+        labels, telemetry = decode_array(reader, types[state_topic], raws[state_topic],
                                           f'{bag_path} {state_topic}')
         telemetry_labels = labels[1:] if labels[:1] == ('t',) else labels
         telemetry = telemetry[:, 1:] if labels[:1] == ('t',) else telemetry
@@ -272,7 +402,7 @@ def _rebuild(reader: AnyReader, spec: dict, types: dict[str, str], raws: dict[st
                                  ('disturbance', log.disturbance, [0, 1, 2, 4, 5])):
         topic = spec[key].name
         if raws.get(topic):
-            wrench_stamps, wrench = _decode_wrench(reader, types[topic], raws[topic])
+            wrench_stamps, wrench = decode_wrench(reader, types[topic], raws[topic])
             index, found = _rows_of(stamps, wrench_stamps)
             target[index] = wrench[found][:, columns]
 
@@ -282,7 +412,7 @@ def _rebuild(reader: AnyReader, spec: dict, types: dict[str, str], raws: dict[st
 
     error_topic = spec['path_error'].name
     if raws.get(error_topic):
-        labels, data = _decode_array(reader, types[error_topic], raws[error_topic],
+        labels, data = decode_array(reader, types[error_topic], raws[error_topic],
                                      f'{bag_path} {error_topic}')
         index, found = _rows_of(stamps, np.asarray(times[error_topic], dtype=np.int64))
         data = data[found]

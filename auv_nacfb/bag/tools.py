@@ -27,9 +27,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from rosbags.highlevel import AnyReader, AnyReaderError
 
+from auv_nacfb.bag.reader import bag_metadata_yaml, resolve_bag_path
 from auv_nacfb.contract import load_contract
 from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.core.metrics import (
@@ -42,7 +42,6 @@ from auv_nacfb.core.runlog import TAU_LABELS, RunLog
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
-MCAP_MAGIC = b'\x89MCAP0\r\n'
 _NS_PER_S = 1_000_000_000
 #: Units of the telemetry every controller starts with (contract controller_state labels);
 #: controller-specific entries get ``[?]`` (see docs/comparison_controllers.md).
@@ -72,49 +71,6 @@ KPI_COLUMNS: tuple[tuple[str, str, Callable[[Mapping], Any]], ...] = (
 
 
 # --- opening a bag -------------------------------------------------------------------------------
-
-def resolve_bag_path(path: str | Path) -> Path:
-    """Return the rosbag2 directory of ``path`` (the directory, its .mcap, or a run directory).
-
-    Raises
-    ------
-    FileNotFoundError
-        If ``path`` does not exist.
-    ValueError
-        If it is no rosbag2 directory; a directory with an ``.mcap`` but no
-        ``metadata.yaml`` (a killed writer) is pointed to ``auv-nacfb bag recover``.
-    """
-    given = Path(path)
-    if not given.exists():
-        raise FileNotFoundError(f'{given}: no such file or directory')
-    bag = given.parent if given.is_file() and given.suffix == '.mcap' else given
-    if not bag.is_dir():
-        raise ValueError(f'{given} is not a bag: expected a rosbag2 directory or its .mcap')
-    if not (bag / 'metadata.yaml').is_file() and (bag / 'bag' / 'metadata.yaml').is_file():
-        bag = bag / 'bag'
-    if (bag / 'metadata.yaml').is_file():
-        for mcap in sorted(bag.glob('*.mcap')):
-            with mcap.open('rb') as stream:
-                stream.seek(max(0, mcap.stat().st_size - len(MCAP_MAGIC)))
-                if stream.read() != MCAP_MAGIC:
-                    raise ValueError(f'{mcap} has no MCAP footer (its writer was probably '
-                                     'killed; metadata.yaml is stale): `auv-nacfb bag recover '
-                                     f'{bag}` rewrites it into a readable bag')
-        return bag
-    if any(bag.glob('*.mcap')):
-        raise ValueError(f'{bag} has an .mcap file but no metadata.yaml: its writer was '
-                         f'probably killed; `auv-nacfb bag recover {bag}` rewrites it into a '
-                         'readable bag')
-    raise ValueError(f'{given} is not a rosbag2 directory (no metadata.yaml, no .mcap)')
-
-
-def bag_metadata_yaml(bag: Path) -> dict:
-    """Return ``rosbag2_bagfile_information`` of ``bag/metadata.yaml``."""
-    info = yaml.safe_load((bag / 'metadata.yaml').read_text(encoding='utf-8'))
-    if not isinstance(info, dict) or 'rosbag2_bagfile_information' not in info:
-        raise ValueError(f'{bag}/metadata.yaml has no rosbag2_bagfile_information')
-    return info['rosbag2_bagfile_information']
-
 
 @dataclass(frozen=True)
 class KpiInputs:
@@ -635,10 +591,10 @@ def export_bag(path: str | Path, out: str | Path) -> dict[str, int]:
         File name -> rows written (``run_info.json``: 1), plus ``'skipped: TOPIC'`` -> count.
     """
     from auv_nacfb.bag.reader import (
-        _decode_array,
-        _decode_odometry,
-        _decode_wrench,
-        _desired_path,
+        decode_array,
+        decode_desired_path,
+        decode_odometry,
+        decode_wrench,
     )
     from auv_nacfb.bag.writer import typestore
     from auv_nacfb.core.frames import pitch_yaw_from_quaternion
@@ -668,7 +624,7 @@ def export_bag(path: str | Path, out: str | Path) -> dict[str, int]:
             log_time = np.asarray(times[topic], dtype=np.int64)
             msgtype = types[topic]
             if key == 'odom':
-                stamps, pose, twist = _decode_odometry(reader, msgtype, raws[topic])
+                stamps, pose, twist = decode_odometry(reader, msgtype, raws[topic])
                 theta, psi = pitch_yaw_from_quaternion(pose[:, 3:7])
                 header = ['log_time [ns]', 'stamp [ns]', 't [s]',
                           *(_header(n, 'm') for n in 'xyz'),
@@ -680,7 +636,7 @@ def export_bag(path: str | Path, out: str | Path) -> dict[str, int]:
                 written['odom.csv'] = write_csv(out / 'odom.csv', header, [log_time, stamps],
                                                 floats)
             elif key in ('wrench_cmd', 'wrench_applied', 'disturbance'):
-                stamps, wrench = _decode_wrench(reader, msgtype, raws[topic])
+                stamps, wrench = decode_wrench(reader, msgtype, raws[topic])
                 fields = list(spec.fields.items())
                 header = ['log_time [ns]', 'stamp [ns]', 't [s]',
                           *(_header(n, f['unit']) for n, f in fields)]
@@ -689,13 +645,13 @@ def export_bag(path: str | Path, out: str | Path) -> dict[str, int]:
                 written[f'{key}.csv'] = write_csv(out / f'{key}.csv', header,
                                                   [log_time, stamps], floats)
             elif key in ('path_error', 'controller_state'):
-                labels, data = _decode_array(reader, msgtype, raws[topic], f'{bag} {topic}')
+                labels, data = decode_array(reader, msgtype, raws[topic], f'{bag} {topic}')
                 units = dict(zip(spec.labels, spec.units, strict=True)) if spec.units else {}
                 units = {**COMMON_TELEMETRY_UNITS, **units}
                 header = ['log_time [ns]', *(_header(n, units.get(n, '?')) for n in labels)]
                 written[f'{key}.csv'] = write_csv(out / f'{key}.csv', header, [log_time], data)
             elif key == 'desired_path':
-                points = _desired_path(reader, raws[topic], msgtype)
+                points = decode_desired_path(reader, raws[topic], msgtype)
                 written['desired_path.csv'] = write_csv(
                     out / 'desired_path.csv', [_header(n, 'm') for n in 'xyz'], [], points)
             elif key == 'clock':

@@ -384,7 +384,7 @@ def replay(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | No
     err = err or sys.stderr
     from rosbags.highlevel import AnyReader, AnyReaderError
 
-    from auv_nacfb.bag.tools import resolve_bag_path
+    from auv_nacfb.bag.reader import resolve_bag_path
     from auv_nacfb.bag.writer import typestore
 
     stop = _Stop()
