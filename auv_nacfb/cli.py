@@ -60,10 +60,10 @@ def _parser() -> argparse.ArgumentParser:
     from auv_nacfb.launch import add_arguments as add_launch_arguments
     add_launch_arguments(sub.add_parser(
         'launch', help='run a ROS 2 YAML launch file (subset; see auv_nacfb/launch.py)'))
-    from auv_nacfb.bag import recover, tools
+    from auv_nacfb.bag import compare, export, info, plot, recover
     from auv_nacfb.ros import replay
-    for add in (tools.add_info_parser, tools.add_plot_parser, tools.add_compare_parser,
-                tools.add_export_parser, recover.add_bag_parser, replay.add_replay_parser):
+    for add in (info.add_info_parser, plot.add_plot_parser, compare.add_compare_parser,
+                export.add_export_parser, recover.add_bag_parser, replay.add_replay_parser):
         add(sub)
     return parser
 

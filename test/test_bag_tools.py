@@ -14,7 +14,10 @@ import yaml
 from rosbags.highlevel import AnyReader
 from test_bag import TELEMETRY_LABELS, desired_path, synthetic_log
 
-from auv_nacfb.bag import tools
+from auv_nacfb.bag.compare import add_compare_parser, default_labels
+from auv_nacfb.bag.export import add_export_parser, export_bag
+from auv_nacfb.bag.info import add_info_parser, bag_info, format_info
+from auv_nacfb.bag.plot import add_plot_parser, default_figures_dir, plot_bag
 from auv_nacfb.bag.reader import read_run_bag, read_with_mcap
 from auv_nacfb.bag.writer import (
     ENU_FROM_NED_QUATERNION,
@@ -75,8 +78,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     from auv_nacfb.bag import recover
     parser = argparse.ArgumentParser(prog='auv-nacfb')
     sub = parser.add_subparsers(dest='command', required=True)
-    for add in (tools.add_info_parser, tools.add_plot_parser, tools.add_compare_parser,
-                tools.add_export_parser, recover.add_bag_parser):
+    for add in (add_info_parser, add_plot_parser, add_compare_parser, add_export_parser,
+                recover.add_bag_parser):
         add(sub)
     return parser.parse_args(argv)
 
@@ -230,7 +233,7 @@ def test_streamed_viewer_topics_equal_one_shot(tmp_path: Path,
 def test_info_reports_counts_rates_and_the_bags_kpis(viewer_bag: tuple[Path, RunLog]) -> None:
     """Counts agree with metadata.yaml, rates from stamps, KPIs with the bag's config."""
     path, log = viewer_bag
-    info = tools.bag_info(path)
+    info = bag_info(path)
     topics = {t['name']: t for t in info['topics']}
     assert info['counts_agree'] and info['count_mismatches'] == []
     assert topics['/auv/odom']['count'] == ROWS
@@ -247,7 +250,7 @@ def test_info_reports_counts_rates_and_the_bags_kpis(viewer_bag: tuple[Path, Run
     expected = np.mean(np.abs(log.tau_cmd[:ROWS, 0]) >= 40.0 * (1 - 1e-9))
     assert info['kpi']['saturated_fraction']['tau_u'] == pytest.approx(expected)
     assert expected > 0.3
-    text = tools.format_info(info)
+    text = format_info(info)
     assert 'counts agree with metadata.yaml' in text
     assert 'controller nacfb, seed 1, status ok' in text
     assert '(matches the stored config)' in text
@@ -268,11 +271,11 @@ def test_info_flags_counts_that_differ_from_metadata_yaml(tmp_path: Path,
         if entry['topic_metadata']['name'] == '/auv/odom':
             entry['message_count'] = ROWS + 3
     meta_path.write_text(yaml.safe_dump(meta))
-    described = tools.bag_info(copy)
+    described = bag_info(copy)
     assert not described['counts_agree']
     assert f'/auv/odom: {ROWS} in the .mcap, {ROWS + 3} in metadata.yaml' in \
         described['count_mismatches']
-    assert 'COUNTS DIFFER FROM metadata.yaml' in tools.format_info(described)
+    assert 'COUNTS DIFFER FROM metadata.yaml' in format_info(described)
 
 
 def test_cli_info_prints_text_and_json(viewer_bag: tuple[Path, RunLog],
@@ -322,11 +325,11 @@ def test_plot_writes_the_eight_figures_beside_the_bag(tmp_path: Path) -> None:
     assert sorted(p.name for p in figures.iterdir()) == sorted(FIGURE_NAMES)
     assert all(p.read_bytes()[:4] == b'\x89PNG' for p in figures.iterdir())
     assert sorted(p.name for p in bag.iterdir()) == ['bag.mcap', 'metadata.yaml']
-    assert tools.default_figures_dir(tmp_path / 'other') == tmp_path / 'other_figures'
+    assert default_figures_dir(tmp_path / 'other') == tmp_path / 'other_figures'
     with pytest.raises(FileExistsError, match='exists already'):
-        tools.plot_bag(bag)
+        plot_bag(bag)
     with pytest.raises(ValueError, match='inside the bag'):
-        tools.plot_bag(bag, bag / 'figures')
+        plot_bag(bag, bag / 'figures')
 
 
 @pytest.mark.parametrize(('runs', 'labels'), [
@@ -336,7 +339,7 @@ def test_plot_writes_the_eight_figures_beside_the_bag(tmp_path: Path) -> None:
 ])
 def test_default_labels_disambiguate(runs: list[tuple[str, int]], labels: list[str]) -> None:
     """Controller names; the seed where a name repeats; a counter where both repeat."""
-    assert tools.default_labels([{'controller': c, 'seed': s} for c, s in runs]) == labels
+    assert default_labels([{'controller': c, 'seed': s} for c, s in runs]) == labels
 
 
 def test_compare_writes_figures_markdown_and_exact_csv(tmp_path: Path,
@@ -388,7 +391,7 @@ def test_export_round_trips_bit_for_bit(tmp_path: Path, viewer_bag: tuple[Path, 
     """Every exported value reads back as the bag's float, with SI units in the headers."""
     path, log = viewer_bag
     out = tmp_path / 'csv'
-    written = tools.export_bag(path, out)
+    written = export_bag(path, out)
     assert {name for name in written if not name.startswith('skipped')} == {
         'odom.csv', 'wrench_cmd.csv', 'wrench_applied.csv', 'disturbance.csv',
         'path_error.csv', 'controller_state.csv', 'desired_path.csv', 'run_info.json'}
@@ -433,7 +436,7 @@ def test_export_round_trips_bit_for_bit(tmp_path: Path, viewer_bag: tuple[Path, 
     assert_bits_equal(data, desired_path())
     assert json.loads((out / 'run_info.json').read_text())['config'] == CONFIG
     with pytest.raises(FileExistsError, match='exists already'):
-        tools.export_bag(path, out)
+        export_bag(path, out)
 
 
 def test_kpis_fall_back_to_defaults_and_reject_a_bad_tau_max(tmp_path: Path,
@@ -443,7 +446,7 @@ def test_kpis_fall_back_to_defaults_and_reject_a_bad_tau_max(tmp_path: Path,
     from auv_nacfb.config import resolve_config
     log = synthetic_log(rows=100)
     bare = write_run_bag(tmp_path / 'bare', log, desired_path(), {'controller': 'smc'})
-    info = tools.bag_info(bare)
+    info = bag_info(bare)
     assert info['kpi_inputs']['tau_max'] == resolve_config()['vehicle']['tau_max']
     assert info['kpi_inputs']['source'].startswith('the package defaults')
     bad = write_run_bag(tmp_path / 'bad', log, desired_path(),
@@ -461,7 +464,7 @@ def test_a_stale_metadata_yaml_over_a_killed_mcap_points_to_recover(
     with (stale / 'run.mcap').open('r+b') as stream:
         stream.truncate((stale / 'run.mcap').stat().st_size // 2)
     with pytest.raises(ValueError, match=r'no MCAP footer .*auv-nacfb bag recover'):
-        tools.bag_info(stale)
+        bag_info(stale)
     with pytest.raises(ValueError, match='no MCAP footer'):
-        tools.export_bag(stale, tmp_path / 'out')
+        export_bag(stale, tmp_path / 'out')
     assert not (tmp_path / 'out').exists()

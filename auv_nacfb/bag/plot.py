@@ -1,0 +1,54 @@
+"""The paper's figures 6-13 of one bag: ``auv-nacfb plot BAG [--out DIR]``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from auv_nacfb.bag.common import BAD_INPUT, EXIT_OK, bad_input, check_out, load_run, run_label
+from auv_nacfb.bag.reader import resolve_bag_path
+
+
+def default_figures_dir(bag: Path) -> Path:
+    """``RUN/figures`` for a run directory's ``RUN/bag``, else ``<bag>_figures`` beside it."""
+    return bag.parent / ('figures' if bag.name == 'bag' else f'{bag.name}_figures')
+
+
+def plot_bag(path: str | Path, out: str | Path | None = None) -> list[Path]:
+    """Draw the paper's figures 6-13 of one bag into ``out`` (which must not exist).
+
+    Returns
+    -------
+    list of Path
+        The PNG files (:data:`~auv_nacfb.plots.FIGURE_NAMES`).
+    """
+    from auv_nacfb.plots import make_figures
+    bag = resolve_bag_path(path)
+    target = Path(out) if out is not None else default_figures_dir(bag)
+    check_out(target, [bag])
+    loaded = load_run(bag)
+    return make_figures([(run_label(loaded.run.metadata), loaded.run.log)],
+                        loaded.run.desired_path, target, vehicle_limits=loaded.inputs.tau_max)
+
+
+def add_plot_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``plot BAG [--out DIR]``."""
+    parser = subparsers.add_parser('plot', help="the paper's figures 6-13 from a bag")
+    parser.add_argument('bag', type=Path, help='rosbag2 directory, its .mcap, or a run directory')
+    parser.add_argument('--out', type=Path, help='directory to create (default: RUN/figures for '
+                        'RUN/bag, else BAG_figures beside the bag)')
+    parser.set_defaults(handler=cmd_plot)
+    return parser
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """Run ``auv-nacfb plot``."""
+    try:
+        files = plot_bag(args.bag, args.out)
+    except BAD_INPUT as exc:
+        return bad_input(exc)
+    print(f'{len(files)} figures in {files[0].parent}:')
+    for path in files:
+        print(f'  {path.name}')
+    return EXIT_OK
