@@ -3,17 +3,25 @@
 Several runs are overlaid, one colour each (the paper's comparison of NACFB, sliding mode
 and backstepping). Positions are NED (x north, y east, z down): the 3D view and the plan
 view put east to the right and north up, and depth axes are inverted so that up is up.
+
+:func:`make_figures` writes all eight PNGs; each figure is drawn by its own function
+(:func:`figure_path_3d`, :func:`figure_xy`, :func:`figure_xz`, :func:`figure_path_errors`,
+:func:`figure_velocities`, :func:`figure_angles`, :func:`figure_nn_estimates`,
+:func:`figure_control_inputs`), which returns the matplotlib figure.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from auv_nacfb.core.runlog import RunLog
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 FIGURE_NAMES = ('fig06_path_3d.png', 'fig07_xy.png', 'fig08_xz.png', 'fig09_path_errors.png',
                 'fig10_velocities.png', 'fig11_angles.png', 'fig12_nn_estimates.png',
@@ -45,6 +53,35 @@ def _legend(ax: Any) -> None:
         ax.legend(loc='best', fontsize='small')
 
 
+def _colours(runs: Sequence[tuple[str, RunLog]]) -> list[str]:
+    """Return the colour of each run: C0, C1, ... (cycling after ten), the same in every figure."""
+    return [f'C{i % 10}' for i in range(len(runs))]
+
+
+def _stacked(rows: int, title: str, height: float = 2.2) -> tuple[Figure, Any]:
+    """Return a figure of ``rows`` axes stacked over a shared time axis, and the axes."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(rows, 1, sharex=True, figsize=(8.0, 1.2 + height * rows),
+                             squeeze=False)
+    axes = axes[:, 0]
+    axes[0].set_title(title)
+    axes[-1].set_xlabel('t (s)')
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    return fig, axes
+
+
+def _save(fig: Figure, target: Path) -> Path:
+    """Lay out ``fig``, write it to ``target`` at :data:`DPI`, close it and return ``target``."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(target, dpi=DPI)
+    plt.close(fig)
+    return target
+
+
 def make_figures(runs: Sequence[tuple[str, RunLog]], desired_path: np.ndarray,
                  out_dir: str | Path,
                  vehicle_limits: tuple[float, float, float] | None = None) -> list[Path]:
@@ -73,7 +110,6 @@ def make_figures(runs: Sequence[tuple[str, RunLog]], desired_path: np.ndarray,
     """
     import matplotlib
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
 
     if not runs:
         raise ValueError('make_figures needs at least one (label, RunLog) run')
@@ -83,33 +119,42 @@ def make_figures(runs: Sequence[tuple[str, RunLog]], desired_path: np.ndarray,
     if vehicle_limits is not None and len(vehicle_limits) != 3:
         raise ValueError(f'vehicle_limits must be (tau_u, tau_q, tau_r), got {vehicle_limits}')
     logs = [(label, _filled(log)) for label, log in runs]
-    colours = [f'C{i % 10}' for i in range(len(logs))]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    files: list[Path] = []
+    return [
+        _save(figure_path_3d(logs, path), out / FIGURE_NAMES[0]),
+        _save(figure_xy(logs, path), out / FIGURE_NAMES[1]),
+        _save(figure_xz(logs, path), out / FIGURE_NAMES[2]),
+        _save(figure_path_errors(logs), out / FIGURE_NAMES[3]),
+        _save(figure_velocities(logs), out / FIGURE_NAMES[4]),
+        _save(figure_angles(logs), out / FIGURE_NAMES[5]),
+        _save(figure_nn_estimates(logs), out / FIGURE_NAMES[6]),
+        _save(figure_control_inputs(logs, vehicle_limits), out / FIGURE_NAMES[7]),
+    ]
 
-    def save(fig: Any, name: str) -> None:
-        fig.tight_layout()
-        target = out / name
-        fig.savefig(target, dpi=DPI)
-        plt.close(fig)
-        files.append(target)
 
-    def stacked(rows: int, title: str, height: float = 2.2) -> tuple[Any, Any]:
-        fig, axes = plt.subplots(rows, 1, sharex=True, figsize=(8.0, 1.2 + height * rows),
-                                 squeeze=False)
-        axes = axes[:, 0]
-        axes[0].set_title(title)
-        axes[-1].set_xlabel('t (s)')
-        for ax in axes:
-            ax.grid(True, alpha=0.3)
-        return fig, axes
+def figure_path_3d(runs: Sequence[tuple[str, RunLog]], path: np.ndarray) -> Figure:
+    """Fig. 6: the 3D paths, plotted as (east, north, depth) with depth inverted (right-handed).
 
-    # Fig. 6: 3D. Plotted as (east, north, depth) with depth inverted: a right-handed view.
+    Parameters
+    ----------
+    runs : sequence of (str, RunLog)
+        Legend label and log (the rows to draw) of each run, coloured C0, C1, ... in order.
+    path : np.ndarray
+        (M, 3) desired path points in NED, m.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, open (:func:`make_figures` saves and closes it).
+    """
+    import matplotlib.pyplot as plt
+
+    colours = _colours(runs)
     fig = plt.figure(figsize=(8.0, 6.5))
     ax = fig.add_subplot(projection='3d')
     ax.plot(path[:, 1], path[:, 0], path[:, 2], **_DESIRED)
-    for (label, log), colour in zip(logs, colours, strict=True):
+    for (label, log), colour in zip(runs, colours, strict=True):
         ax.plot(log.column('y'), log.column('x'), log.column('z'), color=colour, label=label)
     ax.invert_zaxis()
     ax.set_xlabel('y (m, east)')
@@ -117,12 +162,30 @@ def make_figures(runs: Sequence[tuple[str, RunLog]], desired_path: np.ndarray,
     ax.set_zlabel('z (m, down)')
     ax.set_title('Fig. 6: 3D path following')
     _legend(ax)
-    save(fig, FIGURE_NAMES[0])
+    return fig
 
-    # Fig. 7: plan view as a map.
+
+def figure_xy(runs: Sequence[tuple[str, RunLog]], path: np.ndarray) -> Figure:
+    """Fig. 7: the plan view (x-y) as a map: north up, east right.
+
+    Parameters
+    ----------
+    runs : sequence of (str, RunLog)
+        Legend label and log (the rows to draw) of each run, coloured C0, C1, ... in order.
+    path : np.ndarray
+        (M, 3) desired path points in NED, m.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, open (:func:`make_figures` saves and closes it).
+    """
+    import matplotlib.pyplot as plt
+
+    colours = _colours(runs)
     fig, ax = plt.subplots(figsize=(7.0, 7.0))
     ax.plot(path[:, 1], path[:, 0], **_DESIRED)
-    for (label, log), colour in zip(logs, colours, strict=True):
+    for (label, log), colour in zip(runs, colours, strict=True):
         ax.plot(log.column('y'), log.column('x'), color=colour, label=label)
         ax.plot(log.column('y')[:1], log.column('x')[:1], 'o', color=colour, markersize=4)
     ax.set_aspect('equal', adjustable='datalim')
@@ -131,12 +194,30 @@ def make_figures(runs: Sequence[tuple[str, RunLog]], desired_path: np.ndarray,
     ax.set_title('Fig. 7: x-y projection (map view: north up, east right)')
     ax.grid(True, alpha=0.3)
     _legend(ax)
-    save(fig, FIGURE_NAMES[1])
+    return fig
 
-    # Fig. 8: vertical plane, depth down.
+
+def figure_xz(runs: Sequence[tuple[str, RunLog]], path: np.ndarray) -> Figure:
+    """Fig. 8: the vertical plane (x-z), depth down.
+
+    Parameters
+    ----------
+    runs : sequence of (str, RunLog)
+        Legend label and log (the rows to draw) of each run, coloured C0, C1, ... in order.
+    path : np.ndarray
+        (M, 3) desired path points in NED, m.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, open (:func:`make_figures` saves and closes it).
+    """
+    import matplotlib.pyplot as plt
+
+    colours = _colours(runs)
     fig, ax = plt.subplots(figsize=(8.0, 5.0))
     ax.plot(path[:, 0], path[:, 2], **_DESIRED)
-    for (label, log), colour in zip(logs, colours, strict=True):
+    for (label, log), colour in zip(runs, colours, strict=True):
         ax.plot(log.column('x'), log.column('z'), color=colour, label=label)
     ax.invert_yaxis()
     ax.set_xlabel('x (m, north)')
@@ -144,32 +225,74 @@ def make_figures(runs: Sequence[tuple[str, RunLog]], desired_path: np.ndarray,
     ax.set_title('Fig. 8: x-z projection (depth increases downwards)')
     ax.grid(True, alpha=0.3)
     _legend(ax)
-    save(fig, FIGURE_NAMES[2])
+    return fig
 
-    # Fig. 9: path following errors in the Serret-Frenet frame.
-    fig, axes = stacked(3, 'Fig. 9: path following errors')
+
+def figure_path_errors(runs: Sequence[tuple[str, RunLog]]) -> Figure:
+    """Fig. 9: the path following errors s, e, h in the Serret-Frenet frame.
+
+    Parameters
+    ----------
+    runs : sequence of (str, RunLog)
+        Legend label and log (the rows to draw) of each run, coloured C0, C1, ... in order.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, open (:func:`make_figures` saves and closes it).
+    """
+    colours = _colours(runs)
+    fig, axes = _stacked(3, 'Fig. 9: path following errors')
     errors = (('s', 'along-track'), ('e', 'cross-track'), ('h', 'vertical-track'))
     for ax, (name, meaning) in zip(axes, errors, strict=True):
-        for (label, log), colour in zip(logs, colours, strict=True):
+        for (label, log), colour in zip(runs, colours, strict=True):
             ax.plot(log.t, log.column(name), color=colour, label=label)
         ax.axhline(0.0, color='k', linewidth=0.6)
         ax.set_ylabel(f'{name} (m)\n{meaning}')
     _legend(axes[0])
-    save(fig, FIGURE_NAMES[3])
+    return fig
 
-    # Fig. 10: body velocities.
-    fig, axes = stacked(5, 'Fig. 10: velocities (body frame)', height=1.7)
+
+def figure_velocities(runs: Sequence[tuple[str, RunLog]]) -> Figure:
+    """Fig. 10: the body velocities u, v, w, q, r.
+
+    Parameters
+    ----------
+    runs : sequence of (str, RunLog)
+        Legend label and log (the rows to draw) of each run, coloured C0, C1, ... in order.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, open (:func:`make_figures` saves and closes it).
+    """
+    colours = _colours(runs)
+    fig, axes = _stacked(5, 'Fig. 10: velocities (body frame)', height=1.7)
     velocities = (('u', 'm/s'), ('v', 'm/s'), ('w', 'm/s'), ('q', 'rad/s'), ('r', 'rad/s'))
     for ax, (name, unit) in zip(axes, velocities, strict=True):
-        for (label, log), colour in zip(logs, colours, strict=True):
+        for (label, log), colour in zip(runs, colours, strict=True):
             ax.plot(log.t, log.column(name), color=colour, label=label)
         ax.set_ylabel(f'{name} ({unit})')
     _legend(axes[0])
-    save(fig, FIGURE_NAMES[4])
+    return fig
 
-    # Fig. 11: pitch and yaw against the path's angles theta_f, psi_f.
-    fig, axes = stacked(2, 'Fig. 11: attitude and path angles', height=2.8)
-    for (label, log), colour in zip(logs, colours, strict=True):
+
+def figure_angles(runs: Sequence[tuple[str, RunLog]]) -> Figure:
+    """Fig. 11: pitch and yaw (solid) against the path's angles theta_f, psi_f (dashed).
+
+    Parameters
+    ----------
+    runs : sequence of (str, RunLog)
+        Legend label and log (the rows to draw) of each run, coloured C0, C1, ... in order.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, open (:func:`make_figures` saves and closes it).
+    """
+    colours = _colours(runs)
+    fig, axes = _stacked(2, 'Fig. 11: attitude and path angles', height=2.8)
+    for (label, log), colour in zip(runs, colours, strict=True):
         theta, theta_f = log.column('theta'), log.column('theta_f')
         psi = np.unwrap(log.column('psi'))
         psi_f = _aligned_unwrap(log.column('psi_f'), psi)
@@ -183,15 +306,30 @@ def make_figures(runs: Sequence[tuple[str, RunLog]], desired_path: np.ndarray,
         _legend(ax)
     axes[0].set_ylabel('pitch θ, θ_f (deg)')
     axes[1].set_ylabel('yaw ψ, ψ_f (deg, unwrapped)')
-    save(fig, FIGURE_NAMES[5])
+    return fig
 
-    # Fig. 12: RBF network estimates of the lumped uncertainties (runs without them skipped).
-    # NACFB: the RBF output W_hat xi; SMC/backstepping: their nominal-model term. NACFB's
-    # integral terms carry the steady part (docs/results.md), so its curve settles near 0.
-    fig, axes = stacked(3, 'Fig. 12: lumped-dynamics estimate in the control law '
+
+def figure_nn_estimates(runs: Sequence[tuple[str, RunLog]]) -> Figure:
+    """Fig. 12: RBF network estimates of the lumped uncertainties (runs without them skipped).
+
+    NACFB: the RBF output W_hat xi; SMC/backstepping: their nominal-model term. NACFB's
+    integral terms carry the steady part (docs/results.md), so its curve settles near 0.
+
+    Parameters
+    ----------
+    runs : sequence of (str, RunLog)
+        Legend label and log (the rows to draw) of each run, coloured C0, C1, ... in order.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, open (:func:`make_figures` saves and closes it).
+    """
+    colours = _colours(runs)
+    fig, axes = _stacked(3, 'Fig. 12: lumped-dynamics estimate in the control law '
                            '(NACFB: RBF output; others: nominal model)')
     estimating = [(label, log, colour)
-                  for (label, log), colour in zip(logs, colours, strict=True)
+                  for (label, log), colour in zip(runs, colours, strict=True)
                   if all(name in log.telemetry_labels for name, _, _ in NN_ESTIMATES)]
     for ax, (name, channel, unit) in zip(axes, NN_ESTIMATES, strict=True):
         for label, log, colour in estimating:
@@ -201,13 +339,30 @@ def make_figures(runs: Sequence[tuple[str, RunLog]], desired_path: np.ndarray,
         axes[1].text(0.5, 0.5, 'no run carries est_u, est_q, est_r telemetry',
                      transform=axes[1].transAxes, ha='center', va='center')
     _legend(axes[0])
-    save(fig, FIGURE_NAMES[6])
+    return fig
 
-    # Fig. 13: control inputs, applied (after saturation) and commanded.
-    fig, axes = stacked(3, 'Fig. 13: control force and moments')
+
+def figure_control_inputs(runs: Sequence[tuple[str, RunLog]],
+                          vehicle_limits: tuple[float, float, float] | None = None) -> Figure:
+    """Fig. 13: the control inputs, applied (after saturation) and commanded.
+
+    Parameters
+    ----------
+    runs : sequence of (str, RunLog)
+        Legend label and log (the rows to draw) of each run, coloured C0, C1, ... in order.
+    vehicle_limits : (float, float, float), optional
+        Actuator limits of tau_u (N), tau_q and tau_r (N m), drawn dashed.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure, open (:func:`make_figures` saves and closes it).
+    """
+    colours = _colours(runs)
+    fig, axes = _stacked(3, 'Fig. 13: control force and moments')
     inputs = (('tau_u', 'N'), ('tau_q', 'N m'), ('tau_r', 'N m'))
     for i, (ax, (name, unit)) in enumerate(zip(axes, inputs, strict=True)):
-        for (label, log), colour in zip(logs, colours, strict=True):
+        for (label, log), colour in zip(runs, colours, strict=True):
             ax.plot(log.t, log.column(f'{name}_cmd'), color=colour, linewidth=0.6, alpha=0.5)
             ax.plot(log.t, log.column(name), color=colour, label=label)
         if vehicle_limits is not None:
@@ -221,5 +376,4 @@ def make_figures(runs: Sequence[tuple[str, RunLog]], desired_path: np.ndarray,
     if vehicle_limits is not None:
         axes[0].plot([], [], color='0.3', linestyle='--', linewidth=0.9, label='±limit')
     _legend(axes[0])
-    save(fig, FIGURE_NAMES[7])
-    return files
+    return fig

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from auv_nacfb import plots
 from auv_nacfb.core.runlog import PATH_ERROR_LABELS, RunLog
 from auv_nacfb.plots import FIGURE_NAMES, make_figures
 
@@ -84,3 +85,26 @@ def test_bad_arguments(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match='vehicle_limits'):
         make_figures([('a', helix_run(0.5))], desired_helix(), tmp_path,
                      vehicle_limits=(1.0, 2.0))
+
+
+def test_each_figure_has_its_function(tmp_path: Path) -> None:
+    """figure_path_3d ... figure_control_inputs each return their open figure, titled."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    runs = [('NACFB', helix_run(0.5).trimmed()), ('SMC', helix_run(0.2, seed=2).trimmed())]
+    path = desired_helix()
+    figures = [plots.figure_path_3d(runs, path), plots.figure_xy(runs, path),
+               plots.figure_xz(runs, path), plots.figure_path_errors(runs),
+               plots.figure_velocities(runs), plots.figure_angles(runs),
+               plots.figure_nn_estimates(runs),
+               plots.figure_control_inputs(runs, vehicle_limits=(50.0, 25.0, 25.0))]
+    try:
+        for number, fig in enumerate(figures, start=6):
+            assert isinstance(fig, matplotlib.figure.Figure)
+            assert plt.fignum_exists(fig.number), f'figure {number} was closed'
+            assert fig.axes[0].get_title().startswith(f'Fig. {number}:'), number
+    finally:
+        for fig in figures:
+            plt.close(fig)
