@@ -6,7 +6,7 @@ VENV ?= .venv
 PY = $(VENV)/bin/python
 PIP = $(VENV)/bin/pip --disable-pip-version-check
 PYTHON3 ?= python3
-LINT_PATHS ?= auv_nacfb test setup.py
+LINT_PATHS ?= auv_nacfb test setup.py docs/import_graph.py
 PYTEST_ARGS ?=
 BENCH_ARGS ?=
 
@@ -14,7 +14,7 @@ BENCH_ARGS ?=
 # that with this variable. Inherited from another venv's Python it would skip our bootstrap.
 unexport _ROS_WHEELS_BOOTSTRAP_COMPLETE
 
-.PHONY: help venv demo test lint bench clean distclean
+.PHONY: help venv demo test lint bench import-graph clean distclean
 
 help:  ## list the targets
 	@echo 'usage: make <target> [VENV=.venv] [PYTEST_ARGS=...]'
@@ -48,6 +48,9 @@ lint: venv  ## ruff check only
 
 bench: venv  ## run the benchmarks (python -m auv_nacfb.bench $(BENCH_ARGS))
 	$(PY) -m auv_nacfb.bench $(BENCH_ARGS)
+
+import-graph: venv  ## print the package's import graph; rewrite docs/import_graph.{txt,png}
+	$(PY) docs/import_graph.py --write
 
 clean:  ## remove build artefacts and caches (keeps the venv and runs/)
 	rm -rf build dist install log .pytest_cache .ruff_cache *.egg-info

@@ -59,7 +59,7 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument('--jobs', type=int, help='worker processes (default: every core)')
     from auv_nacfb.launch import add_arguments as add_launch_arguments
     add_launch_arguments(sub.add_parser(
-        'launch', help='run a ROS 2 YAML launch file (subset; see auv_nacfb/launch.py)'))
+        'launch', help='run a ROS 2 YAML launch file (subset; see auv_nacfb/launch/)'))
     from auv_nacfb.bag import compare, export, info, plot, recover
     from auv_nacfb.ros import replay
     for add in (info.add_info_parser, plot.add_plot_parser, compare.add_compare_parser,

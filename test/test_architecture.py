@@ -171,3 +171,90 @@ def test_setup_cfg_puts_executables_where_ros2_run_looks():
     assert parser.get('develop', 'script_dir') == '$base/lib/auv_nacfb'
     assert parser.get('install', 'install_scripts') == '$base/lib/auv_nacfb'
     assert (ROOT / 'resource' / 'auv_nacfb').is_file()
+
+
+# --- data flows one way: the import graph (docs/import_graph.py) ---------------------------
+
+GRAPH_SCRIPT = ROOT / 'docs' / 'import_graph.py'
+ORCHESTRATORS = ('auv_nacfb.experiment', 'auv_nacfb.sweep', 'auv_nacfb.cli', 'auv_nacfb.bench')
+#: The only ros/ modules that know bags: the recorder writes them, replay reads them.
+ROS_BAG_USERS = ('auv_nacfb.ros.bag_recorder', 'auv_nacfb.ros.replay')
+
+
+@pytest.fixture(scope='module')
+def graph_tools() -> dict:
+    """Load the functions of docs/import_graph.py."""
+    return runpy.run_path(str(GRAPH_SCRIPT))
+
+
+@pytest.fixture(scope='module')
+def graph(graph_tools: dict) -> dict[str, set[str]]:
+    """Build module -> imported package modules, of the package as it is."""
+    return graph_tools['import_graph']()
+
+
+def _in(module: str, prefixes: tuple[str, ...]) -> bool:
+    return any(module == p or module.startswith(p + '.') for p in prefixes)
+
+
+def arrows(graph: dict[str, set[str]], sources: tuple[str, ...],
+           targets: tuple[str, ...], allowed: tuple[str, ...] = ()) -> list[str]:
+    """List 'a -> b' for modules a under ``sources`` (not ``allowed``) importing ``targets``."""
+    return [f'{a} -> {b}' for a in sorted(graph) for b in sorted(graph[a])
+            if _in(a, sources) and not _in(a, allowed) and _in(b, targets)]
+
+
+def test_bag_and_ros_never_import_the_orchestrators(graph) -> None:
+    """bag/ and ros/ sit below experiment, sweep and cli (DESIGN.md section 2)."""
+    bad = arrows(graph, ('auv_nacfb.bag', 'auv_nacfb.ros', 'auv_nacfb.core'), ORCHESTRATORS)
+    assert not bad, 'imports run up to an orchestrator:\n' + '\n'.join(bad)
+
+
+def test_only_the_recorder_and_replay_of_ros_know_bags(graph) -> None:
+    """The nodes are thin adapters over core/: bag files are not their business."""
+    bad = arrows(graph, ('auv_nacfb.ros',), ('auv_nacfb.bag',), allowed=ROS_BAG_USERS)
+    assert not bad, 'ros/ modules importing bag/:\n' + '\n'.join(bad)
+    assert arrows(graph, ROS_BAG_USERS, ('auv_nacfb.bag',)), 'the graph missed the bag users'
+
+
+def test_the_core_imports_only_the_core(graph) -> None:
+    """core/ imports nothing else of the package (test above: nothing of ROS either)."""
+    bad = [line for line in arrows(graph, ('auv_nacfb.core',), ('auv_nacfb',))
+           if not line.split(' -> ')[1].startswith('auv_nacfb.core')]
+    assert not bad, '\n'.join(bad)
+
+
+def test_no_import_cycles_and_no_arrow_up(graph, graph_tools) -> None:
+    """The package's import graph has no cycle and no arrow from a lower room to a higher."""
+    assert graph_tools['cycles'](graph) == []
+    assert graph_tools['upward_arrows'](graph) == []
+
+
+def test_the_cycle_finder_finds_cycles(graph_tools) -> None:
+    """A two-module and a three-module loop are found; a chain is not a loop."""
+    loops = graph_tools['cycles']({'a': {'b'}, 'b': {'a'}, 'c': {'d'}, 'd': {'e'},
+                                   'e': {'c'}, 'f': {'a'}})
+    assert loops == [['a', 'b'], ['c', 'd', 'e']]
+    assert graph_tools['cycles']({'a': {'b'}, 'b': {'c'}, 'c': set()}) == []
+
+
+def test_the_graph_sees_lazy_and_relative_imports(graph_tools, tmp_path) -> None:
+    """Imports inside functions and relative ones are arrows too."""
+    package = tmp_path / 'auv_nacfb'
+    (package / 'sub').mkdir(parents=True)
+    (package / '__init__.py').write_text('')
+    (package / 'sub' / '__init__.py').write_text('')
+    (package / 'sub' / 'low.py').write_text('def f():\n    from auv_nacfb import top\n')
+    (package / 'top.py').write_text('from .sub import low\n')
+    graph = graph_tools['import_graph'](tmp_path)
+    assert graph['auv_nacfb.sub.low'] == {'auv_nacfb.top'}
+    assert graph['auv_nacfb.top'] == {'auv_nacfb.sub.low'}
+    assert graph_tools['cycles'](graph) == [['auv_nacfb.sub.low', 'auv_nacfb.top']]
+
+
+def test_the_documented_import_graph_is_current(graph, graph_tools) -> None:
+    """docs/import_graph.txt (and its picture) are regenerated with the code."""
+    committed = (ROOT / 'docs' / 'import_graph.txt').read_text(encoding='utf-8').splitlines()
+    assert [line for line in committed if not line.startswith('#')] == \
+        graph_tools['edge_lines'](graph), 'run: make import-graph'
+    assert (ROOT / 'docs' / 'import_graph.png').is_file()
