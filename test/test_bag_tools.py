@@ -16,14 +16,8 @@ from test_bag import TELEMETRY_LABELS, desired_path, synthetic_log
 
 from auv_nacfb.bag import tools
 from auv_nacfb.bag.reader import read_run_bag, read_with_mcap
-from auv_nacfb.bag.writer import (
-    ENU_FROM_NED_QUATERNION,
-    TARGET_MARKER,
-    VEHICLE_MARKER,
-    RunBagWriter,
-    typestore,
-    write_run_bag,
-)
+from auv_nacfb.bag.viewer import ENU_FROM_NED_QUATERNION, TARGET_MARKER, VEHICLE_MARKER
+from auv_nacfb.bag.writer import RunBagWriter, typestore, write_run_bag
 from auv_nacfb.contract import load_contract
 from auv_nacfb.core import frames
 from auv_nacfb.core.frames import quaternion_from_pitch_yaw

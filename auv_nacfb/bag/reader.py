@@ -24,14 +24,13 @@ import numpy as np
 import yaml
 from rosbags.highlevel import AnyReader, AnyReaderError
 
-from auv_nacfb.bag.writer import (
-    RUN_INFO_KEY,
+from auv_nacfb.bag.cdr import (
     CdrLayout,
     float64_multi_array_layout,
     odometry_layout,
-    typestore,
     wrench_stamped_layout,
 )
+from auv_nacfb.bag.writer import RUN_INFO_KEY, typestore
 from auv_nacfb.contract import Contract, load_contract
 from auv_nacfb.core.frames import pitch_yaw_from_quaternion
 from auv_nacfb.core.runlog import PATH_ERROR_LABELS, STATE_LABELS, RunLog

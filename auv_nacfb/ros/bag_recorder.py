@@ -70,20 +70,22 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
-from auv_nacfb.bag.writer import (
-    DEFAULT_CHUNK_SIZE,
+from auv_nacfb.bag.cdr import tf_message_layout
+from auv_nacfb.bag.viewer import (
     ENU_FROM_NED_QUATERNION,
     MARKER_PERIOD_NS,
-    RUN_INFO_KEY,
     TF_PERIOD_NS,
     TRAIL_PERIOD_NS,
     TRAIL_POINT_PERIOD_NS,
     VIEWER_TOPICS,
-    _Rosbag2Writer,
     _ViewerTopics,
+)
+from auv_nacfb.bag.writer import (
+    DEFAULT_CHUNK_SIZE,
+    RUN_INFO_KEY,
+    _Rosbag2Writer,
     metadata_json,
     offered_qos,
-    tf_message_layout,
     typestore,
 )
 from auv_nacfb.config import unflatten

@@ -1,0 +1,273 @@
+"""Fixed-layout CDR messages: serialise blocks of rows with numpy, read them back.
+
+A :class:`CdrLayout` is one little-endian CDR message of a fixed layout (constant frame
+ids and labels): constant bytes and numeric slots at known offsets. The writer's per-row
+messages (:mod:`auv_nacfb.bag.writer`) and the viewer topics (:mod:`auv_nacfb.bag.viewer`)
+are serialised with these layouts, a block of rows at a time with numpy, instead of
+message by message with ``typestore.serialize_cdr``; ``test/test_bag.py`` (and
+``test/test_bag_tools.py`` for the viewer topics) checks the bytes are identical.
+:meth:`CdrLayout.unpack` reads such messages back in one go (:mod:`auv_nacfb.bag.reader`).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+MARKER_ARROW, MARKER_SPHERE = 0, 2  # visualization_msgs/Marker types
+CDR_LE_HEADER = b'\x00\x01\x00\x00'
+_NS_PER_S = 1_000_000_000
+
+
+class CdrLayout:
+    """A fixed little-endian CDR message layout: constant bytes and numeric slots.
+
+    Offsets follow the CDR rules, alignment counted from the end of the 4-byte
+    encapsulation header: strings are a uint32 length (including the NUL), the bytes and
+    a NUL; sequences a uint32 count; primitives aligned to their size.
+    """
+
+    def __init__(self) -> None:
+        self._buffer = bytearray(CDR_LE_HEADER)
+        # CDR offset of buffer index i: i - origin (alignment is counted from the end of
+        # the encapsulation header; a fragment starts at a given offset instead)
+        self._origin = len(CDR_LE_HEADER)
+        self._names: list[str] = []
+        self._formats: list[Any] = []
+        self._offsets: list[int] = []
+
+    @classmethod
+    def fragment(cls, offset: int) -> CdrLayout:
+        """Start a layout of bytes that sit at CDR ``offset`` inside a message.
+
+        No encapsulation header; alignment is counted as in the enclosing message. Used
+        for the elements of a sequence whose messages are assembled from pieces.
+        """
+        layout = cls()
+        layout._buffer = bytearray()
+        layout._origin = -offset
+        return layout
+
+    def _align(self, size: int) -> None:
+        self._buffer.extend(b'\x00' * (-(len(self._buffer) - self._origin) % size))
+
+    @property
+    def end_offset(self) -> int:
+        """CDR offset just past the last byte of this layout."""
+        return len(self._buffer) - self._origin
+
+    def constant(self, dtype: str, values: Any) -> CdrLayout:
+        """Append constant values of numpy ``dtype`` ('<i4', '<f4', '<f8', 'u1'), aligned."""
+        data = np.asarray(values, dtype=dtype)
+        self._align(data.dtype.itemsize)
+        self._buffer.extend(data.tobytes())
+        return self
+
+    def uint32(self, value: int) -> CdrLayout:
+        """Append a constant uint32 (a string length, a sequence count, a size)."""
+        self._align(4)
+        self._buffer.extend(struct.pack('<I', value))
+        return self
+
+    def string(self, text: str) -> CdrLayout:
+        """Append a constant string."""
+        encoded = text.encode('utf-8')
+        self.uint32(len(encoded) + 1)
+        self._buffer.extend(encoded + b'\x00')
+        return self
+
+    def zeros_float64(self, count: int) -> CdrLayout:
+        """Append a constant block of ``count`` float64 zeros (a covariance)."""
+        self._align(8)
+        self._buffer.extend(b'\x00' * (8 * count))
+        return self
+
+    def slot(self, name: str, dtype: str, count: int = 1) -> CdrLayout:
+        """Append a variable slot of ``count`` values of numpy ``dtype`` ('<i4', '<f8')."""
+        size = np.dtype(dtype).itemsize
+        self._align(size)
+        self._names.append(name)
+        self._formats.append(dtype if count == 1 else (dtype, (count,)))
+        self._offsets.append(len(self._buffer))
+        self._buffer.extend(b'\x00' * (size * count))
+        return self
+
+    def stamp(self, frame_id: str, prefix: str = '') -> CdrLayout:
+        """Append a std_msgs/Header: stamp slots ``{prefix}sec``, ``{prefix}nanosec``, frame_id."""
+        return (self.slot(f'{prefix}sec', '<i4').slot(f'{prefix}nanosec', '<u4')
+                .string(frame_id))
+
+    @property
+    def size(self) -> int:
+        """Bytes per message, the encapsulation header included."""
+        return len(self._buffer)
+
+    def _dtype(self) -> np.dtype:
+        return np.dtype({'names': self._names, 'formats': self._formats,
+                         'offsets': self._offsets, 'itemsize': self.size})
+
+    def unpack(self, messages: np.ndarray) -> dict[str, np.ndarray] | None:
+        """Read the slots back from (K, size) uint8 message bytes.
+
+        Returns
+        -------
+        dict or None
+            Slot name -> (K,) or (K, count) array (copies); None if any message's constant
+            bytes (encapsulation, frame ids, labels, lengths, zero covariances) differ
+            from this layout's, i.e. the messages do not have this layout.
+        """
+        if messages.ndim != 2 or messages.shape[1] != self.size:
+            return None
+        dtype = self._dtype()
+        constant = np.ones(self.size, dtype=bool)
+        for offset, name in zip(self._offsets, self._names, strict=True):
+            constant[offset:offset + dtype.fields[name][0].itemsize] = False
+        template = np.frombuffer(bytes(self._buffer), dtype=np.uint8)
+        if not np.array_equal(messages[:, constant], np.broadcast_to(
+                template[constant], (len(messages), int(constant.sum())))):
+            return None
+        records = np.ascontiguousarray(messages).view(dtype).reshape(len(messages))
+        return {name: np.array(records[name]) for name in self._names}
+
+    def pack(self, **columns: np.ndarray) -> np.ndarray:
+        """Serialise one message per row.
+
+        Parameters
+        ----------
+        **columns
+            One array per slot, first axis the rows: shape (K,) for a scalar slot,
+            (K, count) for a block.
+
+        Returns
+        -------
+        np.ndarray
+            (K, size) uint8, row k the CDR bytes of message k.
+        """
+        if set(columns) != set(self._names):
+            raise ValueError(f'CDR layout needs the slots {self._names}, got {sorted(columns)}')
+        rows = len(next(iter(columns.values())))
+        out = np.empty((rows, self.size), dtype=np.uint8)
+        out[:] = np.frombuffer(bytes(self._buffer), dtype=np.uint8)
+        records = out.view(self._dtype()).reshape(rows)
+        for name, values in columns.items():
+            records[name] = values
+        return out
+
+
+@dataclass(frozen=True)
+class MarkerStyle:
+    """The constant part of a marker of ``/auv/markers``.
+
+    Attributes
+    ----------
+    ns : str
+        Marker namespace (the viewer lists markers by it).
+    marker_id : int
+        Id within the namespace; a new message with the same (ns, id) replaces the marker.
+    marker_type : int
+        visualization_msgs/Marker type: :data:`MARKER_ARROW` or :data:`MARKER_SPHERE`.
+    scale : (float, float, float)
+        Arrow: length, shaft and head diameter, m; sphere: diameters, m.
+    color : (float, float, float, float)
+        RGBA in [0, 1].
+    """
+
+    ns: str
+    marker_id: int
+    marker_type: int
+    scale: tuple[float, float, float]
+    color: tuple[float, float, float, float]
+
+
+
+def tf_message_layout(frame_id: str, child_frame_id: str) -> CdrLayout:
+    """Build a one-transform TFMessage layout; slots translation (3), rotation (4: x y z w)."""
+    return (CdrLayout().uint32(1).stamp(frame_id).string(child_frame_id)
+            .slot('translation', '<f8', 3).slot('rotation', '<f8', 4))
+
+
+def _marker(layout: CdrLayout, frame_id: str, style: MarkerStyle) -> CdrLayout:
+    """Append one Marker (action ADD, lifetime 0 = forever); slots ``{ns}_sec``, ``{ns}_pose``."""
+    prefix = f'{style.ns}_'
+    (layout.stamp(frame_id, prefix).string(style.ns)
+     .constant('<i4', (style.marker_id, style.marker_type, 0))
+     .slot(f'{prefix}pose', '<f8', 7).constant('<f8', style.scale).constant('<f4', style.color)
+     .constant('<i4', 0).constant('<u4', 0)      # lifetime
+     .constant('u1', 0)                          # frame_locked
+     .uint32(0).uint32(0)                        # points, colors
+     .string('')                                 # texture_resource
+     .constant('<i4', (0, 0)).string('').string('').uint32(0)  # texture: header, format, data
+     .uint32(0)                                  # uv_coordinates
+     .string('').string('')                      # text, mesh_resource
+     .string('').uint32(0)                       # mesh_file: filename, data
+     .constant('u1', 0))                         # mesh_use_embedded_materials
+    return layout
+
+
+def marker_array_layout(frame_id: str, styles: Sequence[MarkerStyle]) -> CdrLayout:
+    """Build a MarkerArray layout; slots ``{ns}_sec``, ``{ns}_nanosec``, ``{ns}_pose`` each."""
+    layout = CdrLayout().uint32(len(styles))
+    for style in styles:
+        _marker(layout, frame_id, style)
+    return layout
+
+
+class PathLayouts:
+    """nav_msgs/Path assembled from pieces: a header and pose elements packed once each.
+
+    The element bytes depend only on their offset in the message, and every element after
+    the first starts 8-aligned (it ends with float64s), so a growing path is the header,
+    the first element and the others, concatenated.
+    """
+
+    def __init__(self, frame_id: str) -> None:
+        self.head = CdrLayout().stamp(frame_id).slot('count', '<u4')
+        self.first = CdrLayout.fragment(self.head.end_offset).stamp(frame_id).slot(
+            'pose', '<f8', 7)
+        self.rest = CdrLayout.fragment(self.first.end_offset).stamp(frame_id).slot(
+            'pose', '<f8', 7)
+        assert self.rest.size % 8 == 0
+
+    def elements(self, index: int, sec: np.ndarray, nanosec: np.ndarray,
+                 pose: np.ndarray) -> bytes:
+        """Bytes of elements ``index``, ``index + 1``, ... (stamps and (K, 7) poses)."""
+        if len(pose) == 0:
+            return b''
+        if index > 0:
+            return self.rest.pack(sec=sec, nanosec=nanosec, pose=pose).tobytes()
+        return (self.first.pack(sec=sec[:1], nanosec=nanosec[:1], pose=pose[:1]).tobytes()
+                + self.elements(1, sec[1:], nanosec[1:], pose[1:]))
+
+    def elements_size(self, count: int) -> int:
+        """Bytes of the first ``count`` elements."""
+        return 0 if count == 0 else self.first.size + (count - 1) * self.rest.size
+
+    def message(self, stamp_ns: int, count: int, elements: bytes | bytearray) -> bytes:
+        """Assemble the Path of header stamp ``stamp_ns`` and the first ``count`` elements."""
+        sec, nanosec = divmod(stamp_ns, _NS_PER_S)
+        head = self.head.pack(sec=np.array([sec]), nanosec=np.array([nanosec]),
+                              count=np.array([count]))
+        return head.tobytes() + bytes(elements[:self.elements_size(count)])
+
+
+def odometry_layout(frame_id: str, child_frame_id: str) -> CdrLayout:
+    """Build the Odometry layout, zero covariances; slots pose (x y z qx qy qz qw), twist (6)."""
+    return (CdrLayout().stamp(frame_id).string(child_frame_id).slot('pose', '<f8', 7)
+            .zeros_float64(36).slot('twist', '<f8', 6).zeros_float64(36))
+
+
+def wrench_stamped_layout(frame_id: str) -> CdrLayout:
+    """Build the WrenchStamped layout; slot wrench (6: force xyz, torque xyz)."""
+    return CdrLayout().stamp(frame_id).slot('wrench', '<f8', 6)
+
+
+def float64_multi_array_layout(labels: Sequence[str]) -> CdrLayout:
+    """Build the Float64MultiArray layout, one dimension labelled ','.join(labels); slot data."""
+    n = len(labels)
+    return (CdrLayout().uint32(1).string(','.join(labels)).uint32(n).uint32(n).uint32(0)
+            .uint32(n).slot('data', '<f8', n))
+
