@@ -465,10 +465,10 @@ def test_live_viewer_topics_equal_the_writers(tmp_path, path_error_first):
     (P from path_parameter, the writer's from eq (6)) to 1e-9 m, at the same log times;
     also when a path error is taken before its odometry (another subscription).
     """
-    from auv_nacfb.bag.viewer import VIEWER_TOPICS
+    from auv_nacfb.bag.cdr import array_t_ns, header_stamp_ns
+    from auv_nacfb.bag.viewer import VIEWER_TOPICS, LiveViewerTopics
     from auv_nacfb.core.scenario import Scenario
     from auv_nacfb.experiment import simulate_to_directory
-    from auv_nacfb.ros.bag_recorder import LiveViewerTopics, array_t_ns, header_stamp_ns
 
     scenario = Scenario.from_config(resolve_config(overrides=['sim.duration=3.0']))
     simulate_to_directory(scenario, tmp_path / 'run', figures=False)

@@ -7,10 +7,18 @@ are serialised with these layouts, a block of rows at a time with numpy, instead
 message by message with ``typestore.serialize_cdr``; ``test/test_bag.py`` (and
 ``test/test_bag_tools.py`` for the viewer topics) checks the bytes are identical.
 :meth:`CdrLayout.unpack` reads such messages back in one go (:mod:`auv_nacfb.bag.reader`).
+
+The byte parsing functions (:func:`header_stamp_ns`, :func:`array_t_ns`,
+:func:`array_value`, :func:`odometry_pose`) read single serialized messages as a ROS 2
+subscription delivers them (plain CDR, either endianness, any frame ids and labels): the
+``bag_recorder`` node's log times and the inputs of
+:class:`~auv_nacfb.bag.viewer.LiveViewerTopics`. They return None for bytes they cannot
+read.
 """
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -271,3 +279,95 @@ def float64_multi_array_layout(labels: Sequence[str]) -> CdrLayout:
     return (CdrLayout().uint32(1).string(','.join(labels)).uint32(n).uint32(n).uint32(0)
             .uint32(n).slot('data', '<f8', n))
 
+
+# --- reading plain CDR bytes (the recorder's log times and viewer inputs) ------------------
+
+def _endian(raw: bytes) -> str | None:
+    """'<' or '>' for plain CDR (XCDR1) encapsulation, None for anything else."""
+    if len(raw) < 4 or raw[0] != 0 or raw[1] not in (0, 1):
+        return None
+    return '<' if raw[1] == 1 else '>'
+
+
+def header_stamp_ns(raw: bytes) -> int | None:
+    """Return the ``header.stamp`` (or Clock ``clock``) of a message that starts with it."""
+    endian = _endian(raw)
+    if endian is None or len(raw) < 12:
+        return None
+    sec, nanosec = struct.unpack_from(endian + 'iI', raw, 4)
+    stamp = sec * _NS_PER_S + nanosec
+    return stamp if stamp >= 0 and nanosec < _NS_PER_S else None
+
+
+def _align(pos: int, size: int) -> int:
+    return pos + (-(pos - 4) % size)  # CDR alignment counts from the end of the 4-byte header
+
+
+def _array_parts(raw: bytes) -> tuple[str, bytes, int, int] | None:
+    """(endian, dim[0] label, data position, data count) of a Float64MultiArray's bytes."""
+    endian = _endian(raw)
+    if endian is None:
+        return None
+    try:
+        (ndim,) = struct.unpack_from(endian + 'I', raw, 4)
+        pos, first = 8, None
+        for index in range(ndim):
+            pos = _align(pos, 4)
+            (length,) = struct.unpack_from(endian + 'I', raw, pos)
+            label = raw[pos + 4:pos + 4 + max(length - 1, 0)]
+            pos = _align(pos + 4 + length, 4) + 8  # size, stride
+            if index == 0:
+                first = label
+        if first is None:
+            return None
+        pos = _align(pos, 4) + 4  # data_offset
+        (count,) = struct.unpack_from(endian + 'I', raw, pos)
+    except struct.error:
+        return None
+    data = _align(pos + 4, 8)
+    if len(raw) < data + 8 * count:
+        return None
+    return endian, first, data, count
+
+
+def array_t_ns(raw: bytes) -> int | None:
+    """``round(data[0] * 1e9)`` of a Float64MultiArray whose dim[0] label starts with 't'."""
+    parts = _array_parts(raw)
+    if parts is None:
+        return None
+    endian, label, data, count = parts
+    if label.split(b',')[0] != b't' or count < 1:
+        return None
+    (value,) = struct.unpack_from(endian + 'd', raw, data)
+    if not math.isfinite(value) or value < 0.0:
+        return None
+    return int(round(value * _NS_PER_S))
+
+
+def array_value(raw: bytes, labels: Sequence[str], name: str) -> float | None:
+    """``data[labels.index(name)]`` of a Float64MultiArray labelled exactly ``labels``."""
+    parts = _array_parts(raw)
+    if parts is None:
+        return None
+    endian, label, data, count = parts
+    if label != ','.join(labels).encode() or count != len(labels):
+        return None
+    (value,) = struct.unpack_from(endian + 'd', raw, data + 8 * labels.index(name))
+    return value if math.isfinite(value) else None
+
+
+def odometry_pose(raw: bytes) -> tuple[float, ...] | None:
+    """``(x, y, z, qx, qy, qz, qw)`` of a nav_msgs/Odometry's bytes (any frame ids)."""
+    endian = _endian(raw)
+    if endian is None:
+        return None
+    try:
+        pos = 12                                            # encapsulation, stamp
+        for _ in range(2):                                  # frame_id, child_frame_id
+            pos = _align(pos, 4)
+            (length,) = struct.unpack_from(endian + 'I', raw, pos)
+            pos += 4 + length
+        pose = struct.unpack_from(endian + '7d', raw, _align(pos, 8))
+    except struct.error:
+        return None
+    return pose if all(math.isfinite(value) for value in pose) else None

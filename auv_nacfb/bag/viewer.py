@@ -19,10 +19,15 @@ A topic is decimated by stamp: a row is published when ``stamp // period`` diffe
 previous row's, so the rates hold for any ``dt`` and across
 :meth:`~auv_nacfb.bag.writer.RunBagWriter.write_rows` calls.
 
-The messages are packed with the layouts of :mod:`auv_nacfb.bag.cdr`.
+The messages are packed with the layouts of :mod:`auv_nacfb.bag.cdr`. The ``bag_recorder``
+node (:mod:`auv_nacfb.ros.bag_recorder`) writes the same topics from the messages it
+records: :class:`LiveViewerTopics` is :class:`_ViewerTopics` fed one serialized odometry
+(and path error) at a time, plain bytes in and out, no ROS.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -31,7 +36,9 @@ from auv_nacfb.bag.cdr import (
     MARKER_SPHERE,
     MarkerStyle,
     PathLayouts,
+    array_value,
     marker_array_layout,
+    odometry_pose,
     tf_message_layout,
 )
 from auv_nacfb.contract import TopicSpec
@@ -127,3 +134,127 @@ class _ViewerTopics:
         self._trail_published_at = stamp
         return self._trail.message(stamp, self._trail_count, self._trail_elements)
 
+
+class LiveViewerTopics(_ViewerTopics):
+    """The viewer topics of :func:`~auv_nacfb.bag.writer.write_run_bag`, built live.
+
+    The writer's layouts (``/tf``, ``/auv/markers``, ``/auv/trail``; ``/tf_static``
+    with :func:`~auv_nacfb.bag.cdr.tf_message_layout`), periods and decimation rule
+    (a message at the first stamp of each ``stamp // period``), fed one odometry at a
+    time instead of a block of rows. Each method returns ``(contract key, log time,
+    CDR bytes)`` to write now. Odometries not newer than the last one (a plant's repeat)
+    add nothing. The sphere of ``/auv/markers`` is P = ``path.sample(path_parameter)``:
+    a marker stamp waits for its path error (at most :data:`MARKER_BACKLOG` of them; path
+    errors come in stamp order, so one older than the newest seen is dropped).
+
+    Parameters
+    ----------
+    specs : dict
+        Contract key -> TopicSpec of the viewer topics and ``path_error``.
+    path : auv_nacfb.core.paths.Path
+        The scenario's path (P of the markers).
+    """
+
+    MARKER_BACKLOG = 64
+
+    def __init__(self, specs: dict[str, TopicSpec], path: Any) -> None:
+        super().__init__(specs)
+        static = specs['tf_static']
+        self._static = tf_message_layout(static.frame_id, static.child_frame_id)
+        self._labels = specs['path_error'].labels
+        self._path = path
+        self._last_ns = -1
+        self._waiting: dict[int, tuple[float, ...]] = {}   # marker stamp -> vehicle pose
+        self._early: dict[int, float] = {}                  # stamp -> path parameter
+
+    def _due(self, stream: str, ns: int, period: int) -> bool:
+        bucket = ns // period
+        if bucket == self._bucket[stream]:
+            return False
+        self._bucket[stream] = bucket
+        return True
+
+    @staticmethod
+    def _stamp(ns: int) -> tuple[np.ndarray, np.ndarray]:
+        sec, nanosec = divmod(ns, _NS_PER_S)
+        return np.array([sec]), np.array([nanosec])
+
+    def _markers_message(self, ns: int, pose: tuple[float, ...], varpi: float) -> bytes:
+        sec, nanosec = self._stamp(ns)
+        target = np.zeros((1, 7))
+        target[0, :3] = self._path.sample(np.array([varpi]))[0]
+        target[0, 6] = 1.0
+        return self._markers.pack(
+            vehicle_sec=sec, vehicle_nanosec=nanosec, vehicle_pose=np.array([pose]),
+            virtual_target_sec=sec, virtual_target_nanosec=nanosec,
+            virtual_target_pose=target)[0].tobytes()
+
+    def odometry(self, ns: int, raw: bytes) -> list[tuple[str, int, bytes]]:
+        """Return the viewer messages due at the odometry ``raw`` stamped ``ns``."""
+        if ns <= self._last_ns:
+            return []
+        pose = odometry_pose(raw)
+        if pose is None:
+            return []
+        out: list[tuple[str, int, bytes]] = []
+        sec, nanosec = self._stamp(ns)
+        row = np.array([pose])
+        if self._last_ns < 0:
+            out.append(('tf_static', ns, self._static.pack(
+                sec=sec, nanosec=nanosec, translation=np.zeros((1, 3)),
+                rotation=np.array([ENU_FROM_NED_QUATERNION]))[0].tobytes()))
+        self._last_ns = ns
+        if self._due('tf', ns, TF_PERIOD_NS):
+            out.append(('tf', ns, self._tf.pack(sec=sec, nanosec=nanosec,
+                                                translation=row[:, :3],
+                                                rotation=row[:, 3:])[0].tobytes()))
+        if self._early:
+            self._early = {stamp: varpi for stamp, varpi in self._early.items() if stamp >= ns}
+        if self._due('markers', ns, MARKER_PERIOD_NS):
+            if ns in self._early:
+                out.append(('markers', ns,
+                            self._markers_message(ns, pose, self._early.pop(ns))))
+            else:
+                self._waiting[ns] = pose
+                while len(self._waiting) > self.MARKER_BACKLOG:
+                    del self._waiting[min(self._waiting)]
+        if self._due('trail_point', ns, TRAIL_POINT_PERIOD_NS):
+            self._trail_elements += self._trail.elements(self._trail_count, sec, nanosec, row)
+            self._trail_count += 1
+            self._trail_last_row_stamp = ns
+        if self._due('trail', ns, TRAIL_PERIOD_NS):
+            out.append(('trail', ns, self._trail.message(ns, self._trail_count,
+                                                         self._trail_elements)))
+            self._trail_published_at = ns
+        self._last_row = (ns, row[0])
+        return out
+
+    def wants_path_error(self, ns: int) -> bool:
+        """Return True if the path error stamped ``ns`` completes (or may complete) a marker."""
+        return ns in self._waiting or ns > self._last_ns
+
+    def path_error(self, ns: int, raw: bytes) -> list[tuple[str, int, bytes]]:
+        """Return the markers message completed by the path error ``raw`` stamped ``ns``."""
+        for stamp in [stamp for stamp in self._waiting if stamp < ns]:
+            del self._waiting[stamp]      # its path error was lost
+        if not self.wants_path_error(ns):
+            return []
+        varpi = array_value(raw, self._labels, 'path_parameter')
+        if varpi is None:
+            return []
+        pose = self._waiting.pop(ns, None)
+        if pose is not None:
+            return [('markers', ns, self._markers_message(ns, pose, varpi))]
+        if ns > self._last_ns:            # before its odometry (another subscription)
+            self._early[ns] = varpi
+            while len(self._early) > self.MARKER_BACKLOG:
+                del self._early[min(self._early)]
+        return []
+
+    def finish(self) -> list[tuple[str, int, bytes]]:
+        """Return the last trail (with the last odometry's position), unless just published."""
+        if self._last_row is None:
+            return []
+        stamp = self._last_row[0]
+        final = self.final_trail(stamp)
+        return [] if final is None else [('trail', stamp, final)]

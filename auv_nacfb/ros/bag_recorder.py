@@ -13,7 +13,9 @@ writer of :mod:`auv_nacfb.bag.writer` (a killed recorder loses at most the open 
 * Log time of a message: its header stamp (Odometry, WrenchStamped, Path), the clock of
   ``/clock``, ``data[0]`` for a ``Float64MultiArray`` whose first label is ``t`` (the step
   stamp, exactly what :mod:`auv_nacfb.bag.reader` matches rows on), else the last
-  ``/clock`` time seen, else the receive time (system clock).
+  ``/clock`` time seen, else the receive time (system clock). Read from the serialized
+  bytes by :func:`~auv_nacfb.bag.cdr.header_stamp_ns` and
+  :func:`~auv_nacfb.bag.cdr.array_t_ns`.
 * Run metadata: at start-up the node builds the run's :class:`~auv_nacfb.core.scenario.
   Scenario` from its own parameters (it is started with the same ``--params-file`` set
   and ``-p`` overrides as the other nodes; every parameter is declared from the overrides
@@ -37,8 +39,9 @@ writer of :mod:`auv_nacfb.bag.writer` (a killed recorder loses at most the open 
   ``/tf`` (world_ned -> base_link_frd, 50 Hz), ``/tf_static`` (world_enu -> world_ned,
   at the first odometry), ``/auv/markers`` (vehicle arrow and virtual target sphere,
   10 Hz) and ``/auv/trail`` (positions every 0.5 s, published every 1 s and at the end).
-  They are built by :class:`LiveViewerTopics` with the writer's packers and decimation
-  (a message when ``stamp // period`` changes) as each odometry is taken, at its stamp;
+  They are built by :class:`~auv_nacfb.bag.viewer.LiveViewerTopics` with the writer's
+  packers and decimation (a message when ``stamp // period`` changes) as each odometry is
+  taken, at its stamp;
   the sphere is P = ``path.sample(path_parameter)`` of the scenario's path, written when
   the path error of a marker stamp arrives (no markers without ``path_guidance``).
   Nothing is published on the graph.
@@ -52,9 +55,7 @@ chunks, default false), ``bag.wait_for_publishers`` (double, s, default 5.0, 0: 
 from __future__ import annotations
 
 import json
-import math
 import signal
-import struct
 import sys
 import time
 from array import array
@@ -62,7 +63,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import SingleThreadedExecutor
@@ -70,16 +70,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
-from auv_nacfb.bag.cdr import tf_message_layout
-from auv_nacfb.bag.viewer import (
-    ENU_FROM_NED_QUATERNION,
-    MARKER_PERIOD_NS,
-    TF_PERIOD_NS,
-    TRAIL_PERIOD_NS,
-    TRAIL_POINT_PERIOD_NS,
-    VIEWER_TOPICS,
-    _ViewerTopics,
-)
+from auv_nacfb.bag.cdr import array_t_ns, header_stamp_ns
+from auv_nacfb.bag.viewer import VIEWER_TOPICS, LiveViewerTopics
 from auv_nacfb.bag.writer import (
     DEFAULT_CHUNK_SIZE,
     RUN_INFO_KEY,
@@ -117,7 +109,7 @@ RECORDER_STATS_KEY = 'auv_nacfb.recorder'
 #: Parameters that are the recorder's own or rclpy's, not the run configuration.
 OWN_PARAMETER_PREFIXES = ('bag.', 'qos_overrides.')
 RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
-_NS_PER_S = 1_000_000_000
+
 
 class RecorderError(Exception):
     """A parameter the recorder cannot run with (exit code 2)."""
@@ -130,224 +122,6 @@ def qos_profile(spec: TopicSpec, depth: int | None = None) -> QoSProfile:
 
 #: Import the rclpy message class of ``'pkg/msg/Name'`` (one implementation: conversions).
 message_class = conv.message_class
-
-
-# --- log time from the serialized bytes ------------------------------------------------------
-
-def _endian(raw: bytes) -> str | None:
-    """'<' or '>' for plain CDR (XCDR1) encapsulation, None for anything else."""
-    if len(raw) < 4 or raw[0] != 0 or raw[1] not in (0, 1):
-        return None
-    return '<' if raw[1] == 1 else '>'
-
-
-def header_stamp_ns(raw: bytes) -> int | None:
-    """Return the ``header.stamp`` (or Clock ``clock``) of a message that starts with it."""
-    endian = _endian(raw)
-    if endian is None or len(raw) < 12:
-        return None
-    sec, nanosec = struct.unpack_from(endian + 'iI', raw, 4)
-    stamp = sec * _NS_PER_S + nanosec
-    return stamp if stamp >= 0 and nanosec < _NS_PER_S else None
-
-
-def _align(pos: int, size: int) -> int:
-    return pos + (-(pos - 4) % size)  # CDR alignment counts from the end of the 4-byte header
-
-
-def _array_parts(raw: bytes) -> tuple[str, bytes, int, int] | None:
-    """(endian, dim[0] label, data position, data count) of a Float64MultiArray's bytes."""
-    endian = _endian(raw)
-    if endian is None:
-        return None
-    try:
-        (ndim,) = struct.unpack_from(endian + 'I', raw, 4)
-        pos, first = 8, None
-        for index in range(ndim):
-            pos = _align(pos, 4)
-            (length,) = struct.unpack_from(endian + 'I', raw, pos)
-            label = raw[pos + 4:pos + 4 + max(length - 1, 0)]
-            pos = _align(pos + 4 + length, 4) + 8  # size, stride
-            if index == 0:
-                first = label
-        if first is None:
-            return None
-        pos = _align(pos, 4) + 4  # data_offset
-        (count,) = struct.unpack_from(endian + 'I', raw, pos)
-    except struct.error:
-        return None
-    data = _align(pos + 4, 8)
-    if len(raw) < data + 8 * count:
-        return None
-    return endian, first, data, count
-
-
-def array_t_ns(raw: bytes) -> int | None:
-    """``round(data[0] * 1e9)`` of a Float64MultiArray whose dim[0] label starts with 't'."""
-    parts = _array_parts(raw)
-    if parts is None:
-        return None
-    endian, label, data, count = parts
-    if label.split(b',')[0] != b't' or count < 1:
-        return None
-    (value,) = struct.unpack_from(endian + 'd', raw, data)
-    if not math.isfinite(value) or value < 0.0:
-        return None
-    return int(round(value * _NS_PER_S))
-
-
-def array_value(raw: bytes, labels: Sequence[str], name: str) -> float | None:
-    """``data[labels.index(name)]`` of a Float64MultiArray labelled exactly ``labels``."""
-    parts = _array_parts(raw)
-    if parts is None:
-        return None
-    endian, label, data, count = parts
-    if label != ','.join(labels).encode() or count != len(labels):
-        return None
-    (value,) = struct.unpack_from(endian + 'd', raw, data + 8 * labels.index(name))
-    return value if math.isfinite(value) else None
-
-
-def odometry_pose(raw: bytes) -> tuple[float, ...] | None:
-    """``(x, y, z, qx, qy, qz, qw)`` of a nav_msgs/Odometry's bytes (any frame ids)."""
-    endian = _endian(raw)
-    if endian is None:
-        return None
-    try:
-        pos = 12                                            # encapsulation, stamp
-        for _ in range(2):                                  # frame_id, child_frame_id
-            pos = _align(pos, 4)
-            (length,) = struct.unpack_from(endian + 'I', raw, pos)
-            pos += 4 + length
-        pose = struct.unpack_from(endian + '7d', raw, _align(pos, 8))
-    except struct.error:
-        return None
-    return pose if all(math.isfinite(value) for value in pose) else None
-
-
-class LiveViewerTopics(_ViewerTopics):
-    """The viewer topics of :func:`~auv_nacfb.bag.writer.write_run_bag`, built live.
-
-    The writer's layouts (``/tf``, ``/auv/markers``, ``/auv/trail``; ``/tf_static``
-    with :func:`~auv_nacfb.bag.writer.tf_message_layout`), periods and decimation rule
-    (a message at the first stamp of each ``stamp // period``), fed one odometry at a
-    time instead of a block of rows. Each method returns ``(contract key, log time,
-    CDR bytes)`` to write now. Odometries not newer than the last one (a plant's repeat)
-    add nothing. The sphere of ``/auv/markers`` is P = ``path.sample(path_parameter)``:
-    a marker stamp waits for its path error (at most :data:`MARKER_BACKLOG` of them; path
-    errors come in stamp order, so one older than the newest seen is dropped).
-
-    Parameters
-    ----------
-    specs : dict
-        Contract key -> TopicSpec of the viewer topics and ``path_error``.
-    path : auv_nacfb.core.paths.Path
-        The scenario's path (P of the markers).
-    """
-
-    MARKER_BACKLOG = 64
-
-    def __init__(self, specs: dict[str, TopicSpec], path: Any) -> None:
-        super().__init__(specs)
-        static = specs['tf_static']
-        self._static = tf_message_layout(static.frame_id, static.child_frame_id)
-        self._labels = specs['path_error'].labels
-        self._path = path
-        self._last_ns = -1
-        self._waiting: dict[int, tuple[float, ...]] = {}   # marker stamp -> vehicle pose
-        self._early: dict[int, float] = {}                  # stamp -> path parameter
-
-    def _due(self, stream: str, ns: int, period: int) -> bool:
-        bucket = ns // period
-        if bucket == self._bucket[stream]:
-            return False
-        self._bucket[stream] = bucket
-        return True
-
-    @staticmethod
-    def _stamp(ns: int) -> tuple[np.ndarray, np.ndarray]:
-        sec, nanosec = divmod(ns, _NS_PER_S)
-        return np.array([sec]), np.array([nanosec])
-
-    def _markers_message(self, ns: int, pose: tuple[float, ...], varpi: float) -> bytes:
-        sec, nanosec = self._stamp(ns)
-        target = np.zeros((1, 7))
-        target[0, :3] = self._path.sample(np.array([varpi]))[0]
-        target[0, 6] = 1.0
-        return self._markers.pack(
-            vehicle_sec=sec, vehicle_nanosec=nanosec, vehicle_pose=np.array([pose]),
-            virtual_target_sec=sec, virtual_target_nanosec=nanosec,
-            virtual_target_pose=target)[0].tobytes()
-
-    def odometry(self, ns: int, raw: bytes) -> list[tuple[str, int, bytes]]:
-        """Return the viewer messages due at the odometry ``raw`` stamped ``ns``."""
-        if ns <= self._last_ns:
-            return []
-        pose = odometry_pose(raw)
-        if pose is None:
-            return []
-        out: list[tuple[str, int, bytes]] = []
-        sec, nanosec = self._stamp(ns)
-        row = np.array([pose])
-        if self._last_ns < 0:
-            out.append(('tf_static', ns, self._static.pack(
-                sec=sec, nanosec=nanosec, translation=np.zeros((1, 3)),
-                rotation=np.array([ENU_FROM_NED_QUATERNION]))[0].tobytes()))
-        self._last_ns = ns
-        if self._due('tf', ns, TF_PERIOD_NS):
-            out.append(('tf', ns, self._tf.pack(sec=sec, nanosec=nanosec,
-                                                translation=row[:, :3],
-                                                rotation=row[:, 3:])[0].tobytes()))
-        if self._early:
-            self._early = {stamp: varpi for stamp, varpi in self._early.items() if stamp >= ns}
-        if self._due('markers', ns, MARKER_PERIOD_NS):
-            if ns in self._early:
-                out.append(('markers', ns,
-                            self._markers_message(ns, pose, self._early.pop(ns))))
-            else:
-                self._waiting[ns] = pose
-                while len(self._waiting) > self.MARKER_BACKLOG:
-                    del self._waiting[min(self._waiting)]
-        if self._due('trail_point', ns, TRAIL_POINT_PERIOD_NS):
-            self._trail_elements += self._trail.elements(self._trail_count, sec, nanosec, row)
-            self._trail_count += 1
-            self._trail_last_row_stamp = ns
-        if self._due('trail', ns, TRAIL_PERIOD_NS):
-            out.append(('trail', ns, self._trail.message(ns, self._trail_count,
-                                                         self._trail_elements)))
-            self._trail_published_at = ns
-        self._last_row = (ns, row[0])
-        return out
-
-    def wants_path_error(self, ns: int) -> bool:
-        """Return True if the path error stamped ``ns`` completes (or may complete) a marker."""
-        return ns in self._waiting or ns > self._last_ns
-
-    def path_error(self, ns: int, raw: bytes) -> list[tuple[str, int, bytes]]:
-        """Return the markers message completed by the path error ``raw`` stamped ``ns``."""
-        for stamp in [stamp for stamp in self._waiting if stamp < ns]:
-            del self._waiting[stamp]      # its path error was lost
-        if not self.wants_path_error(ns):
-            return []
-        varpi = array_value(raw, self._labels, 'path_parameter')
-        if varpi is None:
-            return []
-        pose = self._waiting.pop(ns, None)
-        if pose is not None:
-            return [('markers', ns, self._markers_message(ns, pose, varpi))]
-        if ns > self._last_ns:            # before its odometry (another subscription)
-            self._early[ns] = varpi
-            while len(self._early) > self.MARKER_BACKLOG:
-                del self._early[min(self._early)]
-        return []
-
-    def finish(self) -> list[tuple[str, int, bytes]]:
-        """Return the last trail (with the last odometry's position), unless just published."""
-        if self._last_row is None:
-            return []
-        stamp = self._last_row[0]
-        final = self.final_trail(stamp)
-        return [] if final is None else [('trail', stamp, final)]
 
 
 def _stamp_kind(spec: TopicSpec, store: Any) -> str:
