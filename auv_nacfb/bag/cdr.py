@@ -31,6 +31,15 @@ CDR_LE_HEADER = b'\x00\x01\x00\x00'
 _NS_PER_S = 1_000_000_000
 
 
+def _padding(offset: int, size: int) -> int:
+    """Return the padding before an item aligned to ``size`` at CDR ``offset``.
+
+    CDR aligns a primitive to its size, counted from the end of the 4-byte encapsulation
+    header (CDR offset 0 is buffer index 4). The layouts and the byte parsing both use this.
+    """
+    return -offset % size
+
+
 class CdrLayout:
     """A fixed little-endian CDR message layout: constant bytes and numeric slots.
 
@@ -47,6 +56,9 @@ class CdrLayout:
         self._names: list[str] = []
         self._formats: list[Any] = []
         self._offsets: list[int] = []
+        # what was appended, in order, for locate(): (kind, slot name, alignment, size),
+        # kind 'bytes' (constant), 'string' (its size is read from a message) or 'slot'
+        self._steps: list[tuple[str, str, int, int]] = []
 
     @classmethod
     def fragment(cls, offset: int) -> CdrLayout:
@@ -61,7 +73,7 @@ class CdrLayout:
         return layout
 
     def _align(self, size: int) -> None:
-        self._buffer.extend(b'\x00' * (-(len(self._buffer) - self._origin) % size))
+        self._buffer.extend(b'\x00' * _padding(len(self._buffer) - self._origin, size))
 
     @property
     def end_offset(self) -> int:
@@ -72,25 +84,29 @@ class CdrLayout:
         """Append constant values of numpy ``dtype`` ('<i4', '<f4', '<f8', 'u1'), aligned."""
         data = np.asarray(values, dtype=dtype)
         self._align(data.dtype.itemsize)
+        self._steps.append(('bytes', '', data.dtype.itemsize, data.nbytes))
         self._buffer.extend(data.tobytes())
         return self
 
     def uint32(self, value: int) -> CdrLayout:
         """Append a constant uint32 (a string length, a sequence count, a size)."""
         self._align(4)
+        self._steps.append(('bytes', '', 4, 4))
         self._buffer.extend(struct.pack('<I', value))
         return self
 
     def string(self, text: str) -> CdrLayout:
         """Append a constant string."""
         encoded = text.encode('utf-8')
-        self.uint32(len(encoded) + 1)
-        self._buffer.extend(encoded + b'\x00')
+        self._align(4)
+        self._steps.append(('string', '', 4, 4 + len(encoded) + 1))
+        self._buffer.extend(struct.pack('<I', len(encoded) + 1) + encoded + b'\x00')
         return self
 
     def zeros_float64(self, count: int) -> CdrLayout:
         """Append a constant block of ``count`` float64 zeros (a covariance)."""
         self._align(8)
+        self._steps.append(('bytes', '', 8, 8 * count))
         self._buffer.extend(b'\x00' * (8 * count))
         return self
 
@@ -101,6 +117,7 @@ class CdrLayout:
         self._names.append(name)
         self._formats.append(dtype if count == 1 else (dtype, (count,)))
         self._offsets.append(len(self._buffer))
+        self._steps.append(('slot', name, size, size * count))
         self._buffer.extend(b'\x00' * (size * count))
         return self
 
@@ -113,6 +130,66 @@ class CdrLayout:
     def size(self) -> int:
         """Bytes per message, the encapsulation header included."""
         return len(self._buffer)
+
+    def offset(self, name: str) -> int:
+        """Return the index of slot ``name`` in a message's bytes (encapsulation included)."""
+        return self._offsets[self._names.index(name)]
+
+    def struct_format(self, *names: str) -> str:
+        """Return the :mod:`struct` format, byte order aside, of consecutive slots ``names``.
+
+        E.g. ``'iI'`` for a stamp's ``sec`` and ``nanosec``, ``'7d'`` for a pose.
+
+        Raises
+        ------
+        ValueError
+            If the slots are not back to back in this order (padding between them).
+        """
+        fields = self._dtype().fields
+        parts, end = [], self.offset(names[0])
+        for name in names:
+            dtype, offset = fields[name]
+            code, count = dtype.base.char, dtype.itemsize // dtype.base.itemsize
+            if offset != end or struct.calcsize('<' + code) != dtype.base.itemsize:
+                raise ValueError(f'CDR layout slots {names}: not consecutive struct values')
+            parts.append(code if dtype.shape == () else f'{count}{code}')
+            end += dtype.itemsize
+        return ''.join(parts)
+
+    def locate(self, raw: bytes | memoryview, name: str, endian: str = '<') -> int:
+        """Return the index of slot ``name`` in a message of this layout's type.
+
+        The message may hold other strings (frame ids, labels) than the layout: their
+        lengths are read from ``raw``; everything else (order, sizes, alignment) is this
+        layout's. For a whole message (not a :meth:`fragment`).
+
+        Parameters
+        ----------
+        raw : bytes or memoryview
+            The message's CDR bytes, encapsulation header included.
+        name : str
+            A slot of this layout.
+        endian : str
+            The message's byte order, '<' or '>' (the string lengths are read in it).
+
+        Raises
+        ------
+        struct.error
+            If ``raw`` ends before a string length that has to be read.
+        """
+        if self._origin != len(CDR_LE_HEADER):
+            raise ValueError('CdrLayout.locate: a fragment has no encapsulation header')
+        pos = len(CDR_LE_HEADER)
+        for kind, slot, alignment, size in self._steps:
+            pos += _padding(pos - len(CDR_LE_HEADER), alignment)
+            if kind == 'string':
+                (length,) = struct.unpack_from(endian + 'I', raw, pos)
+                pos += 4 + length
+            elif kind == 'slot' and slot == name:
+                return pos
+            else:
+                pos += size
+        raise KeyError(f'CDR layout has no slot {name!r}')
 
     def _dtype(self) -> np.dtype:
         return np.dtype({'names': self._names, 'formats': self._formats,
@@ -282,6 +359,17 @@ def float64_multi_array_layout(labels: Sequence[str]) -> CdrLayout:
 
 # --- reading plain CDR bytes (the recorder's log times and viewer inputs) ------------------
 
+#: Where a stamped message (std_msgs/Header first) has its stamp; a Clock's ``clock`` is
+#: there too. Only the stamp is read, so the frame id of the layout does not matter.
+_HEADER = CdrLayout().stamp('')
+_STAMP_OFFSET = _HEADER.offset('sec')
+_STAMP_FORMAT = _HEADER.struct_format('sec', 'nanosec')
+_STAMP_END = _STAMP_OFFSET + struct.calcsize('<' + _STAMP_FORMAT)
+#: nav_msgs/Odometry: the pose is located with the message's own frame id lengths.
+_ODOMETRY = odometry_layout('', '')
+_POSE_FORMAT = _ODOMETRY.struct_format('pose')
+
+
 def _endian(raw: bytes) -> str | None:
     """'<' or '>' for plain CDR (XCDR1) encapsulation, None for anything else."""
     if len(raw) < 4 or raw[0] != 0 or raw[1] not in (0, 1):
@@ -292,19 +380,30 @@ def _endian(raw: bytes) -> str | None:
 def header_stamp_ns(raw: bytes) -> int | None:
     """Return the ``header.stamp`` (or Clock ``clock``) of a message that starts with it."""
     endian = _endian(raw)
-    if endian is None or len(raw) < 12:
+    if endian is None or len(raw) < _STAMP_END:
         return None
-    sec, nanosec = struct.unpack_from(endian + 'iI', raw, 4)
+    sec, nanosec = struct.unpack_from(endian + _STAMP_FORMAT, raw, _STAMP_OFFSET)
     stamp = sec * _NS_PER_S + nanosec
     return stamp if stamp >= 0 and nanosec < _NS_PER_S else None
 
 
 def _align(pos: int, size: int) -> int:
-    return pos + (-(pos - 4) % size)  # CDR alignment counts from the end of the 4-byte header
+    """Return buffer index ``pos`` advanced to the next item aligned to ``size``."""
+    return pos + _padding(pos - len(CDR_LE_HEADER), size)
 
 
 def _array_parts(raw: bytes) -> tuple[str, bytes, int, int] | None:
-    """(endian, dim[0] label, data position, data count) of a Float64MultiArray's bytes."""
+    """(endian, dim[0] label, data position, data count) of a Float64MultiArray's bytes.
+
+    Not read with :func:`float64_multi_array_layout`: a layout is one instance of the
+    message, with the number of dimensions, their sizes, ``data_offset`` and the number
+    of values as constant bytes, and no notion of a sequence. It cannot say where
+    ``data`` starts when a message has another number of dimensions, nor how many values
+    it holds. The recorder reads the step stamp of any Float64MultiArray topic of the
+    contract (the controller state's labels depend on the controller) from any publisher,
+    so this walks the message type itself, with the layouts' alignment rule;
+    ``test/test_cdr.py`` checks it against the layouts' bytes.
+    """
     endian = _endian(raw)
     if endian is None:
         return None
@@ -357,17 +456,17 @@ def array_value(raw: bytes, labels: Sequence[str], name: str) -> float | None:
 
 
 def odometry_pose(raw: bytes) -> tuple[float, ...] | None:
-    """``(x, y, z, qx, qy, qz, qw)`` of a nav_msgs/Odometry's bytes (any frame ids)."""
+    """``(x, y, z, qx, qy, qz, qw)`` of a nav_msgs/Odometry's bytes (any frame ids).
+
+    The pose is the ``pose`` slot of :func:`odometry_layout`, located with the frame id
+    lengths of the message (:meth:`CdrLayout.locate`).
+    """
     endian = _endian(raw)
     if endian is None:
         return None
     try:
-        pos = 12                                            # encapsulation, stamp
-        for _ in range(2):                                  # frame_id, child_frame_id
-            pos = _align(pos, 4)
-            (length,) = struct.unpack_from(endian + 'I', raw, pos)
-            pos += 4 + length
-        pose = struct.unpack_from(endian + '7d', raw, _align(pos, 8))
+        pose = struct.unpack_from(endian + _POSE_FORMAT, raw,
+                                  _ODOMETRY.locate(raw, 'pose', endian))
     except struct.error:
         return None
     return pose if all(math.isfinite(value) for value in pose) else None
