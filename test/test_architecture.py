@@ -13,6 +13,7 @@ import auv_nacfb
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CORE = ROOT / 'auv_nacfb' / 'core'
+BAG = ROOT / 'auv_nacfb' / 'bag'
 
 # The core knows mathematics: no ROS, no message types, no files, no figures.
 FORBIDDEN_IN_CORE = (
@@ -21,6 +22,11 @@ FORBIDDEN_IN_CORE = (
     # ... nor the package's outer rooms, which know those things.
     'auv_nacfb.ros', 'auv_nacfb.bag', 'auv_nacfb.config', 'auv_nacfb.contract',
     'auv_nacfb.plots', 'auv_nacfb.cli',
+)
+# The bag room reads and writes bytes (rosbags, mcap): no rclpy, no message packages, no nodes.
+FORBIDDEN_IN_BAG = (
+    'rclpy', 'rcl_interfaces', 'std_msgs', 'geometry_msgs', 'nav_msgs', 'rosgraph_msgs',
+    'builtin_interfaces', 'visualization_msgs', 'sensor_msgs', 'tf2_msgs', 'auv_nacfb.ros',
 )
 
 
@@ -57,13 +63,14 @@ def imported_modules(source: str, path: pathlib.Path) -> list[tuple[int, str]]:
     return found
 
 
-def forbidden_imports(source: str, path: pathlib.Path) -> list[str]:
-    """Return 'file:line imports module' for each import the core must not make."""
+def forbidden_imports(source: str, path: pathlib.Path,
+                      forbidden: tuple[str, ...] = FORBIDDEN_IN_CORE) -> list[str]:
+    """Return 'file:line imports module' for each import of ``forbidden`` (the core's)."""
     shown = path.relative_to(ROOT)
     return [f'{shown}:{line} imports {module}'
             for line, module in imported_modules(source, path)
             if any(module == banned or module.startswith(f'{banned}.')
-                   for banned in FORBIDDEN_IN_CORE)]
+                   for banned in forbidden)]
 
 
 def core_files() -> list[pathlib.Path]:
@@ -78,6 +85,16 @@ def test_core_imports_no_ros_messages_files_or_figures():
     violations = [violation for path in files
                   for violation in forbidden_imports(path.read_text(encoding='utf-8'), path)]
     assert not violations, 'auv_nacfb/core must stay pure:\n' + '\n'.join(violations)
+
+
+def test_bag_imports_no_ros_nodes_or_message_packages():
+    """No module of auv_nacfb/bag imports rclpy, message packages or auv_nacfb.ros."""
+    files = sorted(BAG.rglob('*.py'))
+    assert files, f'no Python files under {BAG}'
+    violations = [violation for path in files
+                  for violation in forbidden_imports(path.read_text(encoding='utf-8'), path,
+                                                     FORBIDDEN_IN_BAG)]
+    assert not violations, 'auv_nacfb/bag must not need ROS:\n' + '\n'.join(violations)
 
 
 @pytest.mark.parametrize(('source', 'expected'), [
