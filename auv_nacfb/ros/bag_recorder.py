@@ -41,15 +41,28 @@ writer of :mod:`auv_nacfb.bag.writer` (a killed recorder loses at most the open 
   10 Hz) and ``/auv/trail`` (positions every 0.5 s, published every 1 s and at the end).
   They are built by :class:`~auv_nacfb.bag.viewer.LiveViewerTopics` with the writer's
   packers and decimation (a message when ``stamp // period`` changes) as each odometry is
-  taken, at its stamp;
-  the sphere is P = ``path.sample(path_parameter)`` of the scenario's path, written when
-  the path error of a marker stamp arrives (no markers without ``path_guidance``).
-  Nothing is published on the graph.
+  taken, at its stamp; the sphere is P = ``path.sample(path_parameter)`` of the
+  scenario's path, written when the path error of a marker stamp arrives (no markers
+  without ``path_guidance``). Nothing is published on the graph.
 
 Parameters (besides the run configuration): ``bag.path`` (string, required, must not
 exist), ``bag.chunk_size`` (int, bytes, default 65536), ``bag.compress`` (bool, zstd
 chunks, default false), ``bag.wait_for_publishers`` (double, s, default 5.0, 0: no wait),
 ``bag.viewer`` (bool, default true: also write the viewer topics).
+
+The node has its own main loop (:func:`main`), not the other nodes'
+:func:`~auv_nacfb.ros.params.spin_node`, because a stop must not lose what is queued:
+
+* spin_node leaves rclpy's signal handlers on, so SIGINT/SIGTERM shut the context down at
+  once and the messages still queued could not be taken any more; here rclpy's handlers
+  are off and a signal only asks to stop;
+* it spins in phases spin_node has no hooks for: until the writers are matched (then
+  ``/auv/odom`` is subscribed), then one wake-up every :data:`BATCH_PERIOD` so each takes
+  a batch of messages, then the drain until nothing came for :data:`DRAIN_IDLE` s;
+* the bag is closed (summary, ``metadata.yaml``, statistics) while the context is still
+  valid and with further signals ignored, so a second Ctrl-C cannot cut it short;
+* a bad parameter is a :class:`RecorderError`, logged by :func:`main` (exit code 2),
+  where spin_node expects a ConfigError that ``params.configure`` has logged.
 """
 
 from __future__ import annotations
