@@ -101,7 +101,7 @@ topics:
     publisher: bag_recorder
     note: JSON with the run metadata (resolved config, seed, controller, version, git revision)
   # Viewer topics (Foxglove, RViz): derived from the rows above when a bag is written with
-  # viewer=True (auv_nacfb/bag/writer.py); no node publishes them on the live graph, and
+  # viewer=True (auv_nacfb/bag/viewer.py); no node publishes them on the live graph, and
   # the bag_recorder (their 'publisher' here) does not subscribe to them. See docs/bags.md.
   tf:
     name: /tf
