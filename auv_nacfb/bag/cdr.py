@@ -176,6 +176,10 @@ class CdrLayout:
         ------
         struct.error
             If ``raw`` ends before a string length that has to be read.
+        ValueError
+            If this layout is a fragment.
+        KeyError
+            If this layout has no slot ``name``.
         """
         if self._origin != len(CDR_LE_HEADER):
             raise ValueError('CdrLayout.locate: a fragment has no encapsulation header')
