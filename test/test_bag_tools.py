@@ -19,14 +19,8 @@ from auv_nacfb.bag.export import add_export_parser, export_bag
 from auv_nacfb.bag.info import add_info_parser, bag_info, format_info
 from auv_nacfb.bag.plot import add_plot_parser, default_figures_dir, plot_bag
 from auv_nacfb.bag.reader import read_run_bag, read_with_mcap
-from auv_nacfb.bag.writer import (
-    ENU_FROM_NED_QUATERNION,
-    TARGET_MARKER,
-    VEHICLE_MARKER,
-    RunBagWriter,
-    typestore,
-    write_run_bag,
-)
+from auv_nacfb.bag.viewer import ENU_FROM_NED_QUATERNION, TARGET_MARKER, VEHICLE_MARKER
+from auv_nacfb.bag.writer import RunBagWriter, typestore, write_run_bag
 from auv_nacfb.contract import load_contract
 from auv_nacfb.core import frames
 from auv_nacfb.core.frames import quaternion_from_pitch_yaw
