@@ -9,8 +9,7 @@ PACKAGE_NAME = 'auv_nacfb'
 
 # --- ROS 2 executables ------------------------------------------------------------------------
 # One 'name = auv_nacfb.ros.<module>:main' per node, run by `ros2 run auv_nacfb <name>`
-# (setup.cfg puts the scripts in lib/auv_nacfb). Planned: plant_sim, path_guidance,
-# nacfb_controller, disturbance_generator, bag_recorder.
+# (setup.cfg puts the scripts in lib/auv_nacfb).
 ROS_EXECUTABLES = [
     'plant_sim = auv_nacfb.ros.plant_sim:main',
     'path_guidance = auv_nacfb.ros.path_guidance:main',
