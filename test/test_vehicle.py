@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from test_frames import rot_y, rot_z
 
 from auv_nacfb.config import resolve_config
 from auv_nacfb.core.errors import ConfigError
@@ -37,18 +38,6 @@ def vehicle_section() -> dict:
 def params(vehicle_section) -> VehicleParams:
     """Return the default vehicle."""
     return VehicleParams.from_config(vehicle_section)
-
-
-def rot_z(psi: float) -> np.ndarray:
-    """Rotation about the z axis by psi (body to world)."""
-    c, s = math.cos(psi), math.sin(psi)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def rot_y(theta: float) -> np.ndarray:
-    """Rotation about the y axis by theta (body to world)."""
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 def random_state(rng: np.random.Generator) -> np.ndarray:
