@@ -61,7 +61,7 @@ from scipy.interpolate import CubicSpline
 from scipy.optimize import minimize_scalar
 
 from auv_nacfb.core.errors import ConfigError
-from auv_nacfb.core.validate import Param, declare
+from auv_nacfb.core.validate import POSITIVE, Param, declare
 
 Vector3 = tuple[float, float, float]
 Derivatives = tuple[Vector3, Vector3, Vector3]
@@ -78,13 +78,12 @@ PAPER_SPIRAL_ANGULAR_RATE = 0.6  # rad per unit s
 PAPER_SPIRAL_DEPTH_RATE = -1.0  # m per unit s
 PAPER_SPIRAL_DEPTH_OFFSET = -1.0  # m
 
-_POSITIVE = dict(low=0.0, low_open=True)
 #: The sub-section of each path type, ``path.<type>.<key>``: kind, unit (the unit the
 #: validation messages name), meaning, range and default (see the module docstring).
 PATH_PARAMETERS: dict[str, dict[str, Param]] = {
     'spiral': declare(
         Param('radius', 'double', 'm', 'spiral radius R, eq (46)',
-              default=PAPER_SPIRAL_RADIUS, **_POSITIVE),
+              default=PAPER_SPIRAL_RADIUS, **POSITIVE),
         Param('angular_rate', 'double', 'rad per unit s',
               'spiral angle per unit path parameter w, eq (46); nonzero, > 0 to starboard',
               default=PAPER_SPIRAL_ANGULAR_RATE),
@@ -100,7 +99,7 @@ PATH_PARAMETERS: dict[str, dict[str, Param]] = {
         Param('centre', 'double[]', 'm', '[x, y, z] of the axis; z: depth of the start point',
               length=3, default=[0.0, 0.0, PAPER_SPIRAL_DEPTH_OFFSET]),
         Param('radius', 'double', 'm', 'helix radius', default=PAPER_SPIRAL_RADIUS,
-              **_POSITIVE),
+              **POSITIVE),
         Param('pitch', 'double', 'm per turn', 'depth change per turn (> 0 descends)',
               default=FULL_TURN * PAPER_SPIRAL_DEPTH_RATE / PAPER_SPIRAL_ANGULAR_RATE),
         Param('direction', 'string', '', 'sense of turn', choices=HELIX_DIRECTIONS,

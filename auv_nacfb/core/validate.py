@@ -125,6 +125,9 @@ def boolean(config: Mapping, key: str, prefix: str) -> bool:
 #: or the string 'inf' / '.inf' meaning "off, as in the paper").
 PARAMETER_KINDS = ('double', 'double[]', 'integer', 'bool', 'string', 'number|string')
 _NO_DEFAULT = object()
+#: Range keywords of :class:`Param` for the two bounds most gains have: > 0 and >= 0.
+POSITIVE = {'low': 0.0, 'low_open': True}
+NONNEGATIVE = {'low': 0.0}
 INT64_MAX = 2 ** 63 - 1
 
 

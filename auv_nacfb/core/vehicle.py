@@ -20,7 +20,7 @@ import numpy as np
 
 from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.core.frames import body_to_world
-from auv_nacfb.core.validate import Param, declare, read_section
+from auv_nacfb.core.validate import POSITIVE, Param, declare, read_section
 
 N_STATE = 10
 N_INPUT = 3
@@ -30,15 +30,14 @@ X, Y, Z, THETA, PSI, U, V, W, Q, R = range(N_STATE)
 
 
 #: The ``vehicle`` section (config/vehicle.yaml): physical constants, read-only in the nodes.
-_POSITIVE = dict(low=0.0, low_open=True)
 VEHICLE_PARAMETERS = declare(
-    Param('m11', 'double', 'kg', 'surge inertia incl. added mass', read_only=True, **_POSITIVE),
-    Param('m22', 'double', 'kg', 'sway inertia incl. added mass', read_only=True, **_POSITIVE),
-    Param('m33', 'double', 'kg', 'heave inertia incl. added mass', read_only=True, **_POSITIVE),
+    Param('m11', 'double', 'kg', 'surge inertia incl. added mass', read_only=True, **POSITIVE),
+    Param('m22', 'double', 'kg', 'sway inertia incl. added mass', read_only=True, **POSITIVE),
+    Param('m33', 'double', 'kg', 'heave inertia incl. added mass', read_only=True, **POSITIVE),
     Param('m55', 'double', 'kg m^2', 'pitch inertia incl. added mass', read_only=True,
-          **_POSITIVE),
+          **POSITIVE),
     Param('m66', 'double', 'kg m^2', 'yaw inertia incl. added mass', read_only=True,
-          **_POSITIVE),
+          **POSITIVE),
     Param('restoring_moment', 'double', 'N m', 'rho g Nabla GM_L, eq (4)', read_only=True,
           low=0.0),
     Param('damping_linear', 'double[]', '1/s', 'delta_1 of eq (48) for u, v, w, q, r',
@@ -48,7 +47,7 @@ VEHICLE_PARAMETERS = declare(
     Param('damping_cubic', 'double[]', 's/m^2', 'delta_3 of eq (48) for u, v, w, q, r',
           length=5, read_only=True, low=0.0),
     Param('tau_max', 'double[]', 'N, N m, N m', 'actuator limits |tau_u|, |tau_q|, |tau_r|',
-          length=3, read_only=True, **_POSITIVE),
+          length=3, read_only=True, **POSITIVE),
 )
 
 

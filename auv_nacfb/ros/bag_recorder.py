@@ -97,6 +97,7 @@ from auv_nacfb.config import unflatten
 from auv_nacfb.contract import TopicSpec, load_contract
 from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.ros import conversions as conv
+from auv_nacfb.ros.params import RCLPY_PARAMETERS
 
 NODE_NAME = 'bag_recorder'
 EXIT_OK = 0
@@ -121,7 +122,6 @@ DRAIN_MAX = 5.0
 RECORDER_STATS_KEY = 'auv_nacfb.recorder'
 #: Parameters that are the recorder's own or rclpy's, not the run configuration.
 OWN_PARAMETER_PREFIXES = ('bag.', 'qos_overrides.')
-RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
 
 class RecorderError(Exception):

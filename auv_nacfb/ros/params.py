@@ -81,9 +81,6 @@ SIM_MODES = ('lockstep', 'realtime')
 START_UP_ONLY = 'takes effect at start-up only; restart the node'
 _GENERIC = ('not a parameter the auv_nacfb core declares (core.scenario.PARAMETERS); '
             'declared from the parameter files and validated by the core at start-up')
-_TYPES = {'double': Parameter.Type.DOUBLE, 'double[]': Parameter.Type.DOUBLE_ARRAY,
-          'integer': Parameter.Type.INTEGER, 'bool': Parameter.Type.BOOL,
-          'string': Parameter.Type.STRING}
 _TYPE_TEXT = {'double': 'a floating-point number (write 5.0, not 5)',
               'double[]': 'a list of floating-point numbers (write [1.0, 2.0], not [1, 2])',
               'integer': 'an integer', 'bool': 'true or false', 'string': 'a string',

@@ -61,14 +61,13 @@ from auv_nacfb.core.vehicle import VehicleParams, unknown_dynamics
 _SERIES_THRESHOLD = 1e-3
 
 
-_POSITIVE = dict(low=0.0, low_open=True)
 _OWN_PARAMETERS = cv.declare(
     cv.Param('sigma', 'double[]', '1/s, 1/m, 1/m', 'sigma_1..3 of eq (14)', length=3,
-             **_POSITIVE),
-    cv.Param('chi_theta', 'double', '1/s', 'chi_theta, eq (22)', **_POSITIVE),
-    cv.Param('chi_psi', 'double', '1/s', 'chi_psi, eq (22)', **_POSITIVE),
-    cv.Param('chi_vel', 'double[]', '1/s', 'chi_u, chi_q, chi_r', length=3, **_POSITIVE),
-    cv.Param('p2', 'double[]', '', 'p21, p22, p23, eqs (38), (41)', length=3, **_POSITIVE),
+             **cv.POSITIVE),
+    cv.Param('chi_theta', 'double', '1/s', 'chi_theta, eq (22)', **cv.POSITIVE),
+    cv.Param('chi_psi', 'double', '1/s', 'chi_psi, eq (22)', **cv.POSITIVE),
+    cv.Param('chi_vel', 'double[]', '1/s', 'chi_u, chi_q, chi_r', length=3, **cv.POSITIVE),
+    cv.Param('p2', 'double[]', '', 'p21, p22, p23, eqs (38), (41)', length=3, **cv.POSITIVE),
     cv.Param('min_loop_factor', 'double', '', 'lower bound on 1 - K_qq, 1 - K_rr', low=0.0,
              high=1.0, low_open=True),
 )

@@ -57,22 +57,20 @@ from auv_nacfb.core.controllers.base import (
 from auv_nacfb.core.guidance import PathErrors, wrap_angle
 from auv_nacfb.core.vehicle import VehicleParams, unknown_dynamics
 
-_POSITIVE = dict(low=0.0, low_open=True)
-_NONNEG = dict(low=0.0)
 _OWN_PARAMETERS = cv.declare(
     cv.Param('sigma', 'double[]', '1/s, 1/m, 1/m', 'sigma_1..3 of eq (14)', length=3,
-             **_POSITIVE),
-    cv.Param('lambda_u', 'double', '1/s', 'integral weight of S_u', **_NONNEG),
-    cv.Param('c_theta', 'double', '1/s', 'pitch surface slope', **_POSITIVE),
-    cv.Param('c_psi', 'double', '1/s', 'heading surface slope', **_POSITIVE),
+             **cv.POSITIVE),
+    cv.Param('lambda_u', 'double', '1/s', 'integral weight of S_u', **cv.NONNEGATIVE),
+    cv.Param('c_theta', 'double', '1/s', 'pitch surface slope', **cv.POSITIVE),
+    cv.Param('c_psi', 'double', '1/s', 'heading surface slope', **cv.POSITIVE),
     cv.Param('reaching_gain', 'double[]', '1/s', 'exponential reaching law gains', length=3,
-             **_NONNEG),
+             **cv.NONNEGATIVE),
     cv.Param('boundary_layer', 'double[]', 'm/s, rad/s, rad/s', 'tanh(S/phi) widths',
-             length=3, **_POSITIVE),
+             length=3, **cv.POSITIVE),
     cv.Param('switching_margin', 'double[]', 'N, N m, N m',
-             'switching gain above the model-error bound', length=3, **_NONNEG),
+             'switching gain above the model-error bound', length=3, **cv.NONNEGATIVE),
     cv.Param('disturbance_bound', 'double[]', 'N, N m, N m', 'assumed |d| bound', length=3,
-             **_NONNEG),
+             **cv.NONNEGATIVE),
     cv.Param('rho_damping', 'double', '', 'relative damping model error bound', low=0.0,
              high=10.0),
     cv.Param('rho_inertia', 'double', '', 'relative inertia model error bound', low=0.0,
