@@ -387,7 +387,7 @@ def find_share_file(relative: str) -> pathlib.Path:
 
 #: The configuration every run starts from; user files and overrides go on top.
 DEFAULT_CONFIG_FILES = ('config/vehicle.yaml', 'config/controllers.yaml',
-                        'config/paper_spiral.yaml')
+                        'config/paper_spiral.yaml', 'config/safety.yaml')
 #: Parameters read by the ROS nodes only (docs/ros_graph.md), absent from the default files.
 EXTRA_KNOWN_PARAMETERS = ('controller_type', 'use_sim_time')
 EXTRA_KNOWN_PREFIXES = ('bag.', 'qos_overrides.')

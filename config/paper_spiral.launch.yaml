@@ -29,6 +29,7 @@ launch:
     - {from: $(find-pkg-share auv_nacfb)/config/vehicle.yaml}
     - {from: $(find-pkg-share auv_nacfb)/config/controllers.yaml}
     - {from: $(find-pkg-share auv_nacfb)/config/paper_spiral.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/safety.yaml}
     - {name: controller.type, value: $(var controller_type)}
     - {name: use_sim_time, value: true}
     - {name: bag.path, value: $(var bag_path)}
@@ -42,6 +43,7 @@ launch:
     - {from: $(find-pkg-share auv_nacfb)/config/vehicle.yaml}
     - {from: $(find-pkg-share auv_nacfb)/config/controllers.yaml}
     - {from: $(find-pkg-share auv_nacfb)/config/paper_spiral.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/safety.yaml}
     - {name: controller.type, value: $(var controller_type)}
     - {name: use_sim_time, value: true}
 
@@ -54,6 +56,7 @@ launch:
     - {from: $(find-pkg-share auv_nacfb)/config/vehicle.yaml}
     - {from: $(find-pkg-share auv_nacfb)/config/controllers.yaml}
     - {from: $(find-pkg-share auv_nacfb)/config/paper_spiral.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/safety.yaml}
     - {name: controller.type, value: $(var controller_type)}
     - {name: use_sim_time, value: true}
 
@@ -66,6 +69,7 @@ launch:
     - {from: $(find-pkg-share auv_nacfb)/config/vehicle.yaml}
     - {from: $(find-pkg-share auv_nacfb)/config/controllers.yaml}
     - {from: $(find-pkg-share auv_nacfb)/config/paper_spiral.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/safety.yaml}
     - {name: controller.type, value: $(var controller_type)}
     - {name: use_sim_time, value: true}
 
@@ -79,6 +83,7 @@ launch:
     - {from: $(find-pkg-share auv_nacfb)/config/vehicle.yaml}
     - {from: $(find-pkg-share auv_nacfb)/config/controllers.yaml}
     - {from: $(find-pkg-share auv_nacfb)/config/paper_spiral.yaml}
+    - {from: $(find-pkg-share auv_nacfb)/config/safety.yaml}
     - {name: controller.type, value: $(var controller_type)}
     # Step 0 waits for the odom subscriptions of guidance, controller, disturbance generator
     # and recorder (3 without a recorder or with disturbance.enabled: false); the recorder

@@ -15,6 +15,7 @@ qos_profiles:
   latched: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}
   clock:   {reliability: reliable, durability: volatile, history: keep_last, depth: 1}
   tf:      {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
+  diagnostics: {reliability: reliable, durability: volatile, history: keep_last, depth: 10}
 topics:
   odom:
     name: /auv/odom
@@ -94,6 +95,12 @@ topics:
     type: rosgraph_msgs/msg/Clock
     qos: clock
     publisher: plant_sim
+  diagnostics:
+    name: /diagnostics
+    type: diagnostic_msgs/msg/DiagnosticArray
+    qos: diagnostics
+    publisher: every node   # plant_sim, path_guidance, nacfb_controller, disturbance_generator, bag_recorder
+    note: 'one DiagnosticStatus auv_nacfb/<node> per message, ~1 Hz (safety.diagnostics_period): level, message, counters; docs/safety.md'
   run_info:
     name: /auv/run_info
     type: std_msgs/msg/String

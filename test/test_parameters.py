@@ -10,10 +10,11 @@ import pytest
 from auv_nacfb.config import default_config_files, flatten, load_parameter_files, resolve_config
 from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.core.metrics import kpi_settings_from_config
+from auv_nacfb.core.safety import SAFETY_PARAMETERS, SafetySettings
 from auv_nacfb.core.scenario import PARAMETERS, Scenario
 
 NODE_ONLY = {'sim.mode', 'sim.step_timeout', 'sim.startup_timeout',
-             'sim.wait_for_odom_subscribers'}
+             'sim.wait_for_odom_subscribers'} | {f'safety.{key}' for key in SAFETY_PARAMETERS}
 
 
 def _validate(overrides: list[str]) -> None:
@@ -91,3 +92,21 @@ def test_ros_descriptors_are_built_from_the_declarations() -> None:
             assert (rng.from_value, rng.to_value) == (param.low, param.high)
     vehicle = [n for n in PARAMETERS if n.startswith('vehicle.')]
     assert vehicle and all(params.descriptor(n, PARAMETERS[n]).read_only for n in vehicle)
+
+
+def test_the_safety_defaults_file_holds_the_declared_defaults() -> None:
+    """config/safety.yaml documents the defaults of core/safety.py, value for value."""
+    assert SafetySettings.from_config(resolve_config()) == SafetySettings.defaults()
+
+
+SAFETY_CASES = [(key, side, value) for key, param in SAFETY_PARAMETERS.items()
+                if param.kind == 'double' for side, value in _outside(param)]
+
+
+@pytest.mark.parametrize(('key', 'side', 'value'), SAFETY_CASES,
+                         ids=[f'{k}-{s}' for k, s, _ in SAFETY_CASES])
+def test_the_safety_section_enforces_each_declared_bound(key: str, side: str,
+                                                          value: float) -> None:
+    """A safety setting on the wrong side of its bound is refused, naming it."""
+    with pytest.raises(ConfigError, match=re.escape(f'safety.{key} = ')):
+        SafetySettings.from_config({'safety': {key: value}})

@@ -31,6 +31,13 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from auv_nacfb.contract import TopicSpec, load_contract
 from auv_nacfb.core.frames import pitch_yaw_from_quaternion, quaternion_from_pitch_yaw
 from auv_nacfb.core.guidance import PathErrors
+from auv_nacfb.core.safety import (
+    Refused,
+    SafetySettings,
+    check_envelope,
+    check_finite,
+    unit_quaternion,
+)
 
 NS_PER_S = 1_000_000_000
 
@@ -147,6 +154,81 @@ def state_from_odometry(msg: Odometry) -> list[float]:
     linear, angular = msg.twist.twist.linear, msg.twist.twist.angular
     return [position.x, position.y, position.z, float(theta), float(psi),
             linear.x, linear.y, linear.z, angular.y, angular.z]
+
+
+def _check_frames(msg: Any, key: str, child: bool = False) -> None:
+    """Refuse a message whose frame ids are not the contract's (cause ``frame_id``)."""
+    spec = topic(key)
+    if msg.header.frame_id != spec.frame_id:
+        raise Refused('frame_id', 'header.frame_id', msg.header.frame_id,
+                      f'must be {spec.frame_id!r} (msg_defs/contract.yaml, {key})')
+    if child and msg.child_frame_id != spec.child_frame_id:
+        raise Refused('frame_id', 'child_frame_id', msg.child_frame_id,
+                      f'must be {spec.child_frame_id!r} (msg_defs/contract.yaml, {key})')
+
+
+def checked_state(msg: Odometry, settings: SafetySettings) -> list[float]:
+    """Return the 10 state values of an Odometry, or raise :class:`Refused`.
+
+    The boundary check of every node that reads odometry (docs/safety.md): frame ids as in
+    the contract; every field read finite; the orientation a unit quaternion (renormalised
+    within ``safety.quaternion_tolerance``, refused beyond it and when zero); the state
+    inside the plausibility envelope (``safety.max_abs_position``, ``max_speed``,
+    ``max_angular_rate``). The stamp is the caller's (:class:`~auv_nacfb.ros.inputs.Input`).
+    """
+    _check_frames(msg, 'odom', child=True)
+    position = msg.pose.pose.position
+    o = msg.pose.pose.orientation
+    linear, angular = msg.twist.twist.linear, msg.twist.twist.angular
+    check_finite((('pose.pose.position.x', position.x), ('pose.pose.position.y', position.y),
+                  ('pose.pose.position.z', position.z),
+                  ('pose.pose.orientation.x', o.x), ('pose.pose.orientation.y', o.y),
+                  ('pose.pose.orientation.z', o.z), ('pose.pose.orientation.w', o.w),
+                  ('twist.twist.linear.x', linear.x), ('twist.twist.linear.y', linear.y),
+                  ('twist.twist.linear.z', linear.z), ('twist.twist.angular.y', angular.y),
+                  ('twist.twist.angular.z', angular.z)))
+    q = unit_quaternion('pose.pose.orientation', (o.x, o.y, o.z, o.w),
+                        settings.quaternion_tolerance)
+    theta, psi = pitch_yaw_from_quaternion(np.array(q))
+    state = [position.x, position.y, position.z, float(theta), float(psi),
+             linear.x, linear.y, linear.z, angular.y, angular.z]
+    check_envelope(state, settings)
+    return state
+
+
+def checked_tau(msg: WrenchStamped, key: str = 'wrench_cmd') -> list[float]:
+    """``[tau_u, tau_q, tau_r]`` of a wrench message, or raise :class:`Refused`.
+
+    Frame id as in the contract, the three fields finite. Magnitude is not refused: the
+    reader saturates a command to the actuator limits (the plant, a vehicle driver).
+    """
+    _check_frames(msg, key)
+    tau = tau_from_wrench(msg)
+    check_finite(zip(('wrench.force.x', 'wrench.torque.y', 'wrench.torque.z'), tau,
+                     strict=True))
+    return tau
+
+
+def checked_disturbance(msg: WrenchStamped) -> list[float]:
+    """``[d_u, d_v, d_w, d_q, d_r]`` of a disturbance message, or raise :class:`Refused`."""
+    _check_frames(msg, 'disturbance')
+    d = disturbance_from_wrench(msg)
+    check_finite(zip(('wrench.force.x', 'wrench.force.y', 'wrench.force.z',
+                      'wrench.torque.y', 'wrench.torque.z'), d, strict=True))
+    return d
+
+
+def checked_path_error(msg: Float64MultiArray) -> tuple[float, PathErrors]:
+    """``(t, err)`` of a /auv/path_error message, or raise :class:`Refused`.
+
+    Other labels or length: cause ``malformed``; a non-finite value: ``non_finite``.
+    """
+    try:
+        t, err = path_error_from_message(msg)
+    except ValueError as error:
+        raise Refused('malformed', 'layout.dim[0].label', labels_of(msg), str(error)) from None
+    check_finite(zip(topic('path_error').labels, (t, *err), strict=True))
+    return t, err
 
 
 # --- tau and disturbance <-> geometry_msgs/WrenchStamped --------------------------------------

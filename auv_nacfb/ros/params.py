@@ -60,6 +60,7 @@ from auv_nacfb.config import unflatten
 from auv_nacfb.core import validate as cv
 from auv_nacfb.core.controllers import CONTROLLER_TYPES
 from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.core.safety import SAFETY_PARAMETERS, SafetySettings
 from auv_nacfb.core.scenario import PARAMETERS as CORE_PARAMETERS
 
 #: Exit codes of the node executables.
@@ -68,6 +69,7 @@ EXIT_FAILURE = 1
 EXIT_BAD_PARAMETERS = 2
 EXIT_PITCH_GUARD = 3
 EXIT_STARTUP_TIMEOUT = 4
+EXIT_STEP_TIMEOUTS = 5   # lockstep: safety.max_step_timeouts consecutive step timeouts
 
 #: Node options: rclpy declares each override it is given (``--params-file``, ``-p``), so
 #: :func:`configure` can read them through the public API and declares each again with its
@@ -111,10 +113,16 @@ CONTROLLER_TYPE_PARAMETER = cv.Param(
     choices=('', *CONTROLLER_TYPES), default='')
 
 #: Dotted name -> declaration: the core's own table (every section the core validates)
-#: plus the node-only parameters. Descriptors are built from it, so ranges cannot drift.
+#: plus the node-only parameters (``sim.mode``..., the ``safety`` section of
+#: core/safety.py). Descriptors are built from it, so ranges cannot drift.
 PARAMETERS: dict[str, cv.Param] = (
     dict(CORE_PARAMETERS) | cv.nested('sim.', SIM_NODE_PARAMETERS)
+    | cv.nested('safety.', SAFETY_PARAMETERS)
     | {'controller_type': CONTROLLER_TYPE_PARAMETER})
+
+
+#: Every node declares the ``safety`` section (defaults when the files omit it).
+SAFETY_NAMES = tuple(f'safety.{key}' for key in SAFETY_PARAMETERS)
 
 
 def descriptor(name: str, spec: cv.Param | None) -> ParameterDescriptor:
@@ -199,7 +207,7 @@ def configure(node: Node, validate: Callable[[dict], Any],
         line); nothing is declared or published then.
     """
     flat = _declared_values(node)   # the overrides, declared by rclpy (NODE_OPTIONS)
-    for name in node_parameters:
+    for name in (*node_parameters, *SAFETY_NAMES):
         flat.setdefault(name, PARAMETERS[name].default)
     try:
         for name, value in flat.items():
@@ -282,11 +290,13 @@ class NodeSettings:
     step_timeout: float
     startup_timeout: float
     wait_for_odom_subscribers: int
+    safety: SafetySettings
 
     @classmethod
     def from_config(cls, config: Mapping) -> NodeSettings:
-        """Validate ``sim.mode``, ``sim.step_timeout``, ... (defaults when absent)."""
-        return cls(**cv.read_section(SIM_NODE_PARAMETERS, cv.section(config, 'sim'), 'sim'))
+        """Validate ``sim.mode``, ``sim.step_timeout``, ..., ``safety.*`` (defaults if absent)."""
+        return cls(**cv.read_section(SIM_NODE_PARAMETERS, cv.section(config, 'sim'), 'sim'),
+                   safety=SafetySettings.from_config(config))
 
 
 def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
