@@ -24,7 +24,7 @@ import os
 import pathlib
 import re
 import sys
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 
 import yaml
 
@@ -398,23 +398,42 @@ def default_config_files() -> list[pathlib.Path]:
     return [find_share_file(name) for name in DEFAULT_CONFIG_FILES]
 
 
-def known_parameters(defaults: Mapping) -> set[str]:
+def known_parameters(defaults: Mapping, declared: Iterable[str] | None = None) -> set[str]:
     """Return every parameter name a configuration may hold.
 
-    The core's declarations (``core.scenario.PARAMETERS``: every section, each path type's
-    and each controller's sub-keys), the defaults' own names (the node-only ``sim.mode``,
-    ...) and the parameters read outside the core.
+    The declarations (by default the core's, ``core.scenario.PARAMETERS``: every section,
+    each path type's and each controller's sub-keys; the nodes pass ``ros.params``' table),
+    the defaults' own names (the node-only ``sim.mode``, ...) and the parameters read
+    outside the core.
     """
-    from auv_nacfb.core.scenario import PARAMETERS
+    if declared is None:
+        from auv_nacfb.core.scenario import PARAMETERS as declared
+    return set(declared) | set(flatten(defaults)) | set(EXTRA_KNOWN_PARAMETERS)
 
-    return set(PARAMETERS) | set(flatten(defaults)) | set(EXTRA_KNOWN_PARAMETERS)
 
+def check_unknown_parameters(config: Mapping, defaults: Mapping,
+                             declared: Iterable[str] | None = None,
+                             prefixes: tuple[str, ...] = EXTRA_KNOWN_PREFIXES) -> None:
+    """Refuse a parameter no component reads (a typo would otherwise be ignored silently).
 
-def check_unknown_parameters(config: Mapping, defaults: Mapping) -> None:
-    """Refuse a parameter no component reads (a typo would otherwise be ignored silently)."""
-    known = known_parameters(defaults)
+    Parameters
+    ----------
+    config : Mapping
+        The configuration, nested or with dotted names.
+    defaults, declared
+        As for :func:`known_parameters`.
+    prefixes : tuple of str
+        Names starting with one of these are accepted too (the CLI: any ``bag.*`` and
+        ``qos_overrides.*``; a node knows the recorder's ``bag.*`` names one by one).
+
+    Raises
+    ------
+    ConfigError
+        ``name = value: unknown parameter; did you mean 'closest'?``.
+    """
+    known = known_parameters(defaults, declared)
     for name, value in flatten(config).items():
-        if name in known or name.startswith(EXTRA_KNOWN_PREFIXES):
+        if name in known or name.startswith(prefixes):
             continue
         close = difflib.get_close_matches(name, sorted(known), n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ''

@@ -174,10 +174,13 @@ class RosHarness:
     # --- processes ----------------------------------------------------------------------------
 
     def start(self, executable: str, ros_params: Sequence[str] = (),
-              config: bool = True) -> NodeProcess:
-        """Start ``.venv/bin/<executable> --ros-args --params-file ... -p ...``."""
+              config: bool = True, params_files: Sequence[str | Path] = ()) -> NodeProcess:
+        """Start ``.venv/bin/<executable> --ros-args --params-file ... -p ...``.
+
+        ``params_files`` come after the default files (``config``), before the ``-p``.
+        """
         command = [str(BIN / executable), '--ros-args']
-        for path in CONFIG_FILES if config else ():
+        for path in (*(CONFIG_FILES if config else ()), *params_files):
             command += ['--params-file', str(path)]
         for param in ros_params:
             command += ['-p', param]

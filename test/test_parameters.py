@@ -110,3 +110,24 @@ def test_the_safety_section_enforces_each_declared_bound(key: str, side: str,
     """A safety setting on the wrong side of its bound is refused, naming it."""
     with pytest.raises(ConfigError, match=re.escape(f'safety.{key} = ')):
         SafetySettings.from_config({'safety': {key: value}})
+
+
+def test_nodes_know_every_declared_name_and_refuse_a_typo_with_the_closest() -> None:
+    """The nodes' known names come from the declarations (no second list): typos are refused."""
+    params = pytest.importorskip('auv_nacfb.ros.params')
+    known = {name: 0 for name in (*params.PARAMETERS, *params.RCLPY_PARAMETERS,
+                                  *params.RECORDER_PARAMETERS)}
+    params.check_known({**known, 'qos_overrides./auv/odom.publisher.depth': 10})
+    for typo, closest in (('sim.durration', 'sim.duration'), ('bag.pathh', 'bag.path'),
+                          ('path.spiral.raduis', 'path.spiral.radius')):
+        with pytest.raises(ConfigError, match=re.escape(f"did you mean '{closest}'?")):
+            params.check_known({typo: 1.0})
+
+
+def test_params_file_arguments_are_read_from_the_ros_arguments_only() -> None:
+    """--params-file inside --ros-args ... --; the values of other ROS flags are skipped."""
+    params = pytest.importorskip('auv_nacfb.ros.params')
+    argv = ['node', '--params-file', 'not_ros.yaml', '--ros-args', '-r', '__node:=x',
+            '--params-file', 'a.yaml', '-p', 'sim.dt:=0.01', '--', 'user', '--ros-args',
+            '--log-level', 'debug', '--params-file', 'b.yaml']
+    assert params.params_file_arguments(argv) == ['a.yaml', 'b.yaml']

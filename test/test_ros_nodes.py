@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import array
 import math
+import pathlib
 import re
 
 import numpy as np
@@ -305,6 +306,70 @@ def test_invalid_parameter_stops_the_node_with_one_line_and_exit_code_2(ros, exe
     assert errors[0].endswith(f': {line}'), out
     ros.spin_for(0.2)
     assert not any(received)
+
+
+# --- (c') unknown names and unreadable parameter files: as strict as `auv-nacfb sim` -------
+
+def _one_error_line(process, code_expected=2):
+    """Return the one [ERROR] line of a node that stopped with exit code 2 (no traceback)."""
+    out = process.output()
+    assert process.popen.returncode == code_expected, out
+    assert 'Traceback' not in out, out
+    errors = [text for text in out.splitlines() if '[ERROR]' in text]
+    assert len(errors) == 1, out
+    return errors[0]
+
+
+TYPO_FILE = """/**:
+  ros__parameters:
+    controller:
+      nacfb:
+        filter:
+          zetta: 0.9
+"""
+
+
+@pytest.mark.parametrize(('executable', 'param', 'in_file', 'line'), [
+    ('plant_sim', 'sim.durration:=5.0', False,
+     "sim.durration = 5.0: unknown parameter; did you mean 'sim.duration'?"),
+    ('nacfb_controller', None, True,
+     "controller.nacfb.filter.zetta = 0.9: unknown parameter; did you mean "
+     "'controller.nacfb.filter.zeta'?"),
+    ('bag_recorder', 'bag.pathh:=/tmp/never_written_bag', False,
+     "bag.pathh = '/tmp/never_written_bag': unknown parameter; did you mean 'bag.path'?"),
+])
+def test_an_unknown_parameter_stops_the_node_with_the_closest_name(ros, tmp_path, executable,
+                                                                   param, in_file, line):
+    """A typo (-p or in a params file): one line with the closest name, exit 2, no output."""
+    received = [ros.collect(key) for key in ('clock', 'odom', 'wrench_cmd', 'run_info')]
+    files = []
+    if in_file:
+        files.append(tmp_path / 'typo.yaml')
+        files[0].write_text(TYPO_FILE)
+    process = ros.start(executable, [param] if param else [], params_files=files)
+    ros.wait_exit(process, 15.0)
+    assert _one_error_line(process).endswith(f': {line}')
+    ros.spin_for(0.2)
+    assert not any(received)
+    assert not pathlib.Path('/tmp/never_written_bag').exists()
+
+
+@pytest.mark.parametrize(('name', 'body', 'problem'), [
+    ('missing.yaml', None, 'file not found'),
+    ('not_yaml.yaml', 'sim: [1.0\n', 'YAML syntax error at line 2, column 1'),
+    ('flat.yaml', 'sim:\n  duration: 5.0\n', "node section 'sim' has no ros__parameters"),
+    ('list.yaml', '- 1.0\n', 'top level must be a mapping of node sections'),
+])
+def test_an_unreadable_params_file_stops_the_node_with_one_line(ros, tmp_path, name, body,
+                                                                problem):
+    """Missing, not YAML, or not /**: ros__parameters: exit 2, one line naming the file."""
+    path = tmp_path / name
+    if body is not None:
+        path.write_text(body)
+    process = ros.start('path_guidance', params_files=[path])
+    ros.wait_exit(process, 15.0)
+    line = _one_error_line(process)
+    assert f": --params-file = '{path}': {problem}" in line, line
 
 
 # --- (d) runtime parameter changes -------------------------------------------------------------

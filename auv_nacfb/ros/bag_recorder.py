@@ -97,7 +97,12 @@ from auv_nacfb.config import unflatten
 from auv_nacfb.contract import TopicSpec, load_contract
 from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.ros import conversions as conv
-from auv_nacfb.ros.params import RCLPY_PARAMETERS
+from auv_nacfb.ros.params import (
+    RCLPY_PARAMETERS,
+    RECORDER_PARAMETERS,
+    check_known,
+    start_rclpy,
+)
 
 NODE_NAME = 'bag_recorder'
 EXIT_OK = 0
@@ -165,13 +170,19 @@ class BagRecorder(Node):
     Raises
     ------
     RecorderError
-        ``bag.path`` missing or existing, bad ``bag.*`` values, or an invalid run
-        configuration; the message is one line naming the parameter.
+        An unknown parameter (a typo, with the closest name), ``bag.path`` missing or
+        existing, bad ``bag.*`` values, or an invalid run configuration; the message is one
+        line naming the parameter.
     """
 
     def __init__(self, node_name: str = NODE_NAME, clock: Callable[[], int] = time.time_ns
                  ) -> None:
         super().__init__(node_name, automatically_declare_parameters_from_overrides=True)
+        try:   # a typo (-p bag.pathh:=..., sim.durration in a file) stops the recorder too
+            check_known({name: parameter.value for name, parameter
+                         in self.get_parameters_by_prefix('').items()})
+        except ConfigError as exc:
+            raise RecorderError(str(exc)) from None
         self._receive_time = clock
         self._contract = load_contract()
         self.bag_path, chunk_size, compress = self._bag_parameters()
@@ -276,6 +287,8 @@ class BagRecorder(Node):
 
     # parameters
     def _parameter(self, name: str, default: Any, description: str) -> Any:
+        if name not in RECORDER_PARAMETERS:   # the other nodes would refuse it as a typo
+            raise ValueError(f'{name} is not in ros.params.RECORDER_PARAMETERS')
         if not self.has_parameter(name):
             self.declare_parameter(name, default, ParameterDescriptor(description=description,
                                                                       read_only=True))
@@ -466,7 +479,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    if not start_rclpy(argv, NODE_NAME, signal_handler_options=SignalHandlerOptions.NO):
+        return EXIT_CONFIG
     try:
         node = BagRecorder()
     except RecorderError as exc:

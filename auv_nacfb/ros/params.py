@@ -4,11 +4,16 @@ Every node is started with the same parameter files (``/**: ros__parameters:``),
 sees the whole configuration tree (vehicle, controller, path, ...). Nested YAML mappings are
 dotted parameter names (``controller.nacfb.filter.zeta``).
 
-Start-up (:func:`configure`):
+Start-up (:func:`start_rclpy`, then :func:`configure`):
 
+0. before ``rclpy.init``, each ``--params-file`` is read as the CLI reads its files
+   (:func:`check_params_files`): a missing or unreadable file, one that is not YAML or not
+   ``node: {ros__parameters: {...}}`` stops the node with one line naming the file and the
+   problem (rcl would raise a traceback);
 1. the overrides the node was given (``--params-file``, ``-p``) are read (rclpy declares
-   them as it creates the node, :data:`NODE_OPTIONS`), plus the defaults of the node-only
-   parameters it asks for (``sim.mode``, ``sim.step_timeout``, ...);
+   them as it creates the node, :data:`NODE_OPTIONS`); a name no node reads (a typo,
+   :func:`check_known`) is refused with the closest known name; then the defaults of the
+   node-only parameters it asks for (``sim.mode``, ``sim.step_timeout``, ...) are added;
 2. each value is type-checked against :data:`PARAMETERS` (a ROS 2 parameter is typed:
    ``5`` is an integer, ``5.0`` a double);
 3. the would-be configuration is validated by the core (``Scenario.from_config``, the same
@@ -18,12 +23,13 @@ Start-up (:func:`configure`):
    ``integer_range``, ``read_only`` for the vehicle's physical constants). The declarations
    are the core's own (:data:`auv_nacfb.core.scenario.PARAMETERS`, the objects the core
    validates with) plus the node-only ones here, so a range cannot differ between the two.
-   A parameter that is in the files but not declared is kept too, with a generic
-   description.
+   The recorder's ``bag.*`` parameters (:data:`RECORDER_PARAMETERS`), which another node
+   may be given with the same files, are kept with a generic description.
 
-A failure at 2 or 3 raises :class:`~auv_nacfb.core.errors.ConfigError` after logging its one
-line ``parameter = value: valid range``; :func:`spin_node` turns it into exit code 2. No
-topic has been published at that point (only rclpy's parameter events of the overrides).
+A failure at 0 to 3 logs its one line (``parameter = value: valid range``, ``sim.durration
+= 5.0: unknown parameter; did you mean 'sim.duration'?``, ``--params-file = 'f.yaml': file
+not found``); :func:`spin_node` turns it into exit code 2. No topic has been published at
+that point (only rclpy's parameter events of the overrides).
 
 Runtime ``set_parameters`` (:func:`guard_runtime_changes`): rclpy first applies the
 descriptor (read-only, type, range); then the would-be configuration is validated by the
@@ -37,7 +43,9 @@ from __future__ import annotations
 
 import array
 import math
-from collections.abc import Callable, Iterable, Mapping
+import re
+import sys
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,7 +64,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from auv_nacfb.config import unflatten
+from auv_nacfb.config import check_unknown_parameters, load_parameter_files, unflatten
 from auv_nacfb.core import validate as cv
 from auv_nacfb.core.controllers import CONTROLLER_TYPES
 from auv_nacfb.core.errors import ConfigError
@@ -76,13 +84,22 @@ EXIT_STEP_TIMEOUTS = 5   # lockstep: safety.max_step_timeouts consecutive step t
 #: descriptor once the configuration is valid; no other parameter can be set.
 NODE_OPTIONS = {'allow_undeclared_parameters': False,
                 'automatically_declare_parameters_from_overrides': True}
-#: Parameters rclpy declares itself (besides ``qos_overrides.*``).
+#: Parameters rclpy declares itself, and the prefix of the ones it reads (QoS overrides).
 RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+RCLPY_PREFIXES = ('qos_overrides.',)
+#: The bag_recorder's own parameters (ros/bag_recorder.py declares these and no other).
+#: Every node knows them: all may be started with the same files and overrides.
+RECORDER_PARAMETERS = ('bag.path', 'bag.chunk_size', 'bag.compress', 'bag.wait_for_publishers',
+                       'bag.viewer')
+#: rcl's ROS arguments that take a value (rcl/arguments.h), to find the ``--params-file``s.
+_ROS_ARGUMENTS_WITH_VALUE = frozenset({
+    '-r', '--remap', '-p', '--param', '--params-file', '-e', '--enclave', '--log-level',
+    '--log-config-file', '--log-file-name'})
 
 SIM_MODES = ('lockstep', 'realtime')
 START_UP_ONLY = 'takes effect at start-up only; restart the node'
-_GENERIC = ('not a parameter the auv_nacfb core declares (core.scenario.PARAMETERS); '
-            'declared from the parameter files and validated by the core at start-up')
+_GENERIC = ('a parameter of the bag_recorder (ros.params.RECORDER_PARAMETERS); '
+            'this node does not read it')
 _TYPE_TEXT = {'double': 'a floating-point number (write 5.0, not 5)',
               'double[]': 'a list of floating-point numbers (write [1.0, 2.0], not [1, 2])',
               'integer': 'an integer', 'bool': 'true or false', 'string': 'a string',
@@ -184,7 +201,88 @@ def _check_type(name: str, value: Any, spec: cv.Param | None) -> None:
 
 
 def _is_ros_builtin(name: str) -> bool:
-    return name in RCLPY_PARAMETERS or name.startswith('qos_overrides.')
+    return name in RCLPY_PARAMETERS or name.startswith(RCLPY_PREFIXES)
+
+
+def check_known(flat: Mapping[str, Any]) -> None:
+    """Refuse a parameter that no node reads (a typo would otherwise be ignored silently).
+
+    Known: the declarations (:data:`PARAMETERS`: the core's table, every path type's and
+    controller's sub-keys, the node-only ones), rclpy's own parameters and the recorder's
+    :data:`RECORDER_PARAMETERS`, checked as ``auv-nacfb sim`` checks its configuration
+    (:func:`~auv_nacfb.config.check_unknown_parameters`).
+
+    Raises
+    ------
+    ConfigError
+        ``sim.durration = 5.0: unknown parameter; did you mean 'sim.duration'?``.
+    """
+    check_unknown_parameters(flat, {}, declared=(*PARAMETERS, *RCLPY_PARAMETERS,
+                                                 *RECORDER_PARAMETERS),
+                             prefixes=RCLPY_PREFIXES)
+
+
+def params_file_arguments(args: Sequence[str]) -> list[str]:
+    """Return the paths of the ``--params-file`` arguments inside ``--ros-args ... [--]``."""
+    files: list[str] = []
+    inside = False
+    arguments = iter(args)
+    for argument in arguments:
+        if argument == '--ros-args':
+            inside = True
+        elif argument == '--':
+            inside = False
+        elif inside and argument in _ROS_ARGUMENTS_WITH_VALUE:
+            value = next(arguments, None)
+            if argument == '--params-file' and value is not None:
+                files.append(value)
+    return files
+
+
+def check_params_files(args: Sequence[str] | None) -> None:
+    """Read each ``--params-file`` as rcl would, before rclpy does (and raises a traceback).
+
+    Parameters
+    ----------
+    args : sequence of str or None
+        The command line (``None``: ``sys.argv``, as for ``rclpy.init``).
+
+    Raises
+    ------
+    ConfigError
+        A file is missing or unreadable, not YAML, or not a mapping of node sections with
+        ``ros__parameters`` (``--params-file = 'f.yaml': file not found``, ...).
+    """
+    for path in params_file_arguments(sys.argv if args is None else args):
+        try:
+            load_parameter_files([path])
+        except ConfigError as error:
+            if error.parameter != 'config':
+                raise   # a bad name inside the file: the message names the file already
+            raise ConfigError('--params-file', path, error.valid) from None
+
+
+def start_rclpy(args: Sequence[str] | None, name: str, **init_options: Any) -> bool:
+    """Check the ``--params-file`` arguments, then ``rclpy.init``; False after one error line.
+
+    rcl's own refusal (a file shape our reader accepts but rcl does not, a malformed ROS
+    argument) is logged as one line too, without the C source locations.
+    """
+    logger = rclpy.logging.get_logger(name)
+    try:
+        check_params_files(args)
+    except ConfigError as error:
+        logger.error(str(error))
+        return False
+    try:
+        rclpy.init(args=args, **init_options)
+    except Exception as error:  # noqa: BLE001 - rclpy raises its C extension's RCLError
+        if type(error).__name__ != 'RCLError':
+            raise
+        text = re.sub(r',? at [^,]*\.c:\d+', '', str(error))
+        logger.error(' '.join(text.split()))
+        return False
+    return True
 
 
 def configure(node: Node, validate: Callable[[dict], Any],
@@ -203,13 +301,15 @@ def configure(node: Node, validate: Callable[[dict], Any],
     Raises
     ------
     ConfigError
-        A parameter has the wrong type or the configuration is invalid (logged first, one
-        line); nothing is declared or published then.
+        A parameter is unknown (a typo: the closest name is suggested), has the wrong type,
+        or the configuration is invalid (logged first, one line); nothing is declared or
+        published then.
     """
     flat = _declared_values(node)   # the overrides, declared by rclpy (NODE_OPTIONS)
-    for name in (*node_parameters, *SAFETY_NAMES):
-        flat.setdefault(name, PARAMETERS[name].default)
     try:
+        check_known(flat)
+        for name in (*node_parameters, *SAFETY_NAMES):
+            flat.setdefault(name, PARAMETERS[name].default)
         for name, value in flat.items():
             _check_type(name, value, PARAMETERS.get(name))
         result = validate(unflatten(flat))
@@ -304,9 +404,11 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int
 
     The node may hold a ``finished`` future: spinning stops when it completes and its
     result is the exit code. Exit codes: 0 normal end (also on SIGINT/SIGTERM), 2 bad
-    parameters (:class:`ConfigError` from the constructor), others as the node sets them.
+    parameters (a ``--params-file`` that cannot be read, :func:`start_rclpy`; a
+    :class:`ConfigError` from the constructor), others as the node sets them.
     """
-    rclpy.init(args=args)
+    if not start_rclpy(args, _executable_name()):
+        return EXIT_BAD_PARAMETERS
     node = None
     try:
         try:
@@ -331,3 +433,8 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _executable_name() -> str:
+    """Name the logger of a line logged before the node exists: the executable's name."""
+    return (sys.argv[0].rsplit('/', 1)[-1] if sys.argv else '') or 'auv_nacfb'
