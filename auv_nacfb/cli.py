@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from auv_nacfb import __version__
+from auv_nacfb.bag.files import OutputError, describe_os_error
 from auv_nacfb.core.controllers import CONTROLLER_TYPES
 from auv_nacfb.core.errors import ConfigError
 
@@ -147,7 +148,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FileExistsError, FileNotFoundError) as exc:
         print(f'auv-nacfb: {exc}', file=sys.stderr)
         return EXIT_USAGE
+    except (OutputError, OSError) as exc:   # a full disk, a read-only file system, ...
+        print(f'{_prog(args)}: {_one_line(exc)}', file=sys.stderr)
+        return EXIT_USAGE
     return EXIT_USAGE
+
+
+def _prog(args: argparse.Namespace) -> str:
+    """Name the command in an error line: ``auv-nacfb sim``, ``auv-nacfb bag recover``."""
+    words = ['auv-nacfb', args.command, getattr(args, 'bag_command', None)]
+    return ' '.join(word for word in words if word)
+
+
+def _one_line(exc: Exception) -> str:
+    """Describe a file error in one line: ``cannot write PATH: [Errno 28] ...``."""
+    if isinstance(exc, OutputError) or not isinstance(exc, OSError):
+        return str(exc)
+    where = f' {exc.filename}' if exc.filename else ''
+    return f'cannot access{where}: {describe_os_error(exc)}'
 
 
 if __name__ == '__main__':

@@ -9,6 +9,14 @@ A run directory holds::
     DIR/config.yaml     the fully resolved configuration (a ROS 2 parameter file)
     DIR/metrics.json    KPIs computed from the bag
     DIR/figures/*.png   the paper's figures 6-13 drawn from the bag
+
+The artefacts of :func:`simulate_to_directory` are written into a staging directory
+``DIR/.partial-XXXX/`` and renamed into ``DIR`` only when every one of them is complete,
+``metrics.json`` last (:func:`~auv_nacfb.bag.files.staged_entries`): a full disk, a
+read-only file system or an unwritable directory raises an
+:class:`~auv_nacfb.bag.files.OutputError` (``cannot write DIR/bag: [Errno 28] No space left
+on device``) and leaves none of the run's files, and a previous run replaced with
+``overwrite`` stays as it was.
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from auv_nacfb.bag.files import staged_entries, writing
 from auv_nacfb.config import find_share_file, resolve_config
 from auv_nacfb.core.closed_loop import run
 from auv_nacfb.core.metrics import KpiSettings, compute_kpis, kpi_settings_from_config
@@ -44,46 +53,83 @@ class RunSummary:
     status: str
 
 
-def prepare_out_dir(out: Path, overwrite: bool) -> None:
-    """Refuse to mix runs: an existing run directory is replaced only with ``overwrite``."""
+#: The order in which the staged artefacts are moved into the run directory: metrics.json,
+#: which only a complete run has, last.
+RUN_ARTEFACTS_ORDER = ('bag', 'config.yaml', 'figures', 'metrics.json')
+
+
+def check_out_dir(out: Path, overwrite: bool) -> list[str]:
+    """Refuse to mix runs; return the artefacts of a previous run that ``overwrite`` replaces."""
     present = [name for name in RUN_ARTEFACTS if (out / name).exists()]
     if present and not overwrite:
         raise FileExistsError(f'{out} already holds a run ({", ".join(present)}); '
                               'choose another --out or pass --overwrite')
-    for name in present:
-        target = out / name
-        shutil.rmtree(target) if target.is_dir() else target.unlink()
-    out.mkdir(parents=True, exist_ok=True)
+    return present
+
+
+def prepare_out_dir(out: Path, overwrite: bool) -> None:
+    """Empty a run directory of its artefacts now (the graph's recorder writes ``out/bag``).
+
+    Raises
+    ------
+    FileExistsError
+        ``out`` holds a run and ``overwrite`` is false.
+    OutputError
+        ``out`` cannot be created or emptied.
+    """
+    present = check_out_dir(out, overwrite)
+    with writing(out):
+        for name in present:
+            target = out / name
+            shutil.rmtree(target) if target.is_dir() else target.unlink()
+        out.mkdir(parents=True, exist_ok=True)
 
 
 def simulate_to_directory(scenario: Scenario, out: str | Path, controller: str | None = None,
                           overwrite: bool = False, figures: bool = True) -> RunSummary:
-    """Run in-process, write the bag, then compute KPIs and figures from the bag."""
+    """Run in-process, write the bag, then compute KPIs and figures from the bag.
+
+    Raises
+    ------
+    FileExistsError
+        ``out`` holds a run and ``overwrite`` is false.
+    OutputError
+        A file cannot be written (full disk, read-only file system, ...); nothing of this
+        run is left in ``out`` (module docstring).
+    """
     from auv_nacfb.bag.reader import read_run_bag
     from auv_nacfb.bag.writer import write_run_bag
 
     controller = controller or scenario.controller_type
     settings = kpi_settings_from_config(scenario.config)
     out = Path(out)
-    prepare_out_dir(out, overwrite)
+    present = check_out_dir(out, overwrite)
     wall = {}
     t0 = time.perf_counter()
     result = run(scenario, controller)
     wall['simulate'] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    metadata = run_metadata(scenario, controller, result.status)
-    write_run_bag(out / 'bag', result.log, scenario.desired_path_points(), metadata,
-                  viewer=True)
-    (out / 'config.yaml').write_text(
-        '# Resolved configuration of this run (ROS 2 parameter file).\n'
-        + yaml.safe_dump({'/**': {'ros__parameters': scenario.config}}, sort_keys=True))
-    wall['write_bag'] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    bag = read_run_bag(out / 'bag')
-    metrics = metrics_document(bag.log, bag.metadata, scenario.vehicle.tau_max, settings)
-    wall['read_bag_and_kpis'] = time.perf_counter() - t0
-    paths = _finish_run_dir(out, bag, metrics, controller, scenario, wall, figures)
-    return RunSummary(out, metrics, paths, result.status)
+    with staged_entries(out, RUN_ARTEFACTS_ORDER, replace=present) as stage:
+        t0 = time.perf_counter()
+        metadata = run_metadata(scenario, controller, result.status)
+        with writing(stage / 'bag'):
+            write_run_bag(stage / 'bag', result.log, scenario.desired_path_points(), metadata,
+                          viewer=True)
+        _write_config(stage / 'config.yaml', scenario.config)
+        wall['write_bag'] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        bag = read_run_bag(stage / 'bag')
+        metrics = metrics_document(bag.log, bag.metadata, scenario.vehicle.tau_max, settings)
+        wall['read_bag_and_kpis'] = time.perf_counter() - t0
+        paths = _finish_run_dir(stage, bag, metrics, controller, scenario, wall, figures)
+    return RunSummary(out, metrics, [out / 'figures' / path.name for path in paths],
+                      result.status)
+
+
+def _write_config(path: Path, config: dict) -> None:
+    """Write the resolved configuration as a ROS 2 parameter file."""
+    with writing(path):
+        path.write_text('# Resolved configuration of this run (ROS 2 parameter file).\n'
+                        + yaml.safe_dump({'/**': {'ros__parameters': config}}, sort_keys=True))
 
 
 def _finish_run_dir(out: Path, bag, metrics: dict, controller: str, scenario: Scenario,
@@ -93,11 +139,13 @@ def _finish_run_dir(out: Path, bag, metrics: dict, controller: str, scenario: Sc
     if figures:
         from auv_nacfb.plots import make_figures
         t0 = time.perf_counter()
-        paths = make_figures([(controller.upper(), bag.log)], bag.desired_path,
-                             out / 'figures', vehicle_limits=scenario.vehicle.tau_max)
+        with writing(out / 'figures'):
+            paths = make_figures([(controller.upper(), bag.log)], bag.desired_path,
+                                 out / 'figures', vehicle_limits=scenario.vehicle.tau_max)
         wall['figures'] = time.perf_counter() - t0
     metrics['wall_time_s'] = {k: round(v, 3) for k, v in wall.items()}
-    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
+    with writing(out / 'metrics.json'):
+        (out / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
     return paths
 
 
@@ -157,22 +205,22 @@ def graph_demo(out: str | Path, controller: str = 'nacfb', figures: bool = True,
     if code != 0:
         raise RuntimeError(f'the node graph did not finish cleanly (launch exit code {code}); '
                            f'see the log above; a partial bag may be in {out / "bag"}')
-    (out / 'config.yaml').write_text(
-        '# Resolved configuration of this run (ROS 2 parameter file).\n'
-        + yaml.safe_dump({'/**': {'ros__parameters': config}}, sort_keys=True))
-    t0 = time.perf_counter()
-    bag = read_run_bag(out / 'bag')
-    metrics = metrics_document(bag.log, bag.metadata, scenario.vehicle.tau_max,
-                               kpi_settings_from_config(config))
-    metrics['status'] = 'ok' if bag.log.n == scenario.sim.n_steps else (
-        f'bag holds {bag.log.n} of {scenario.sim.n_steps} steps')
-    wall['read_bag_and_kpis'] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    reference = run(scenario, controller)
-    metrics['equivalence'] = {
-        'reference': 'auv-nacfb sim (in-process) with the same configuration and seed',
-        'max_position_difference_m': max_position_difference(bag.log, reference.log),
-        'rows_compared': min(bag.log.n, reference.log.n)}
-    wall['in_process_reference'] = time.perf_counter() - t0
-    paths = _finish_run_dir(out, bag, metrics, controller, scenario, wall, figures)
-    return RunSummary(out, metrics, paths, metrics['status'])
+    with staged_entries(out, RUN_ARTEFACTS_ORDER) as stage:
+        _write_config(stage / 'config.yaml', config)
+        t0 = time.perf_counter()
+        bag = read_run_bag(out / 'bag')
+        metrics = metrics_document(bag.log, bag.metadata, scenario.vehicle.tau_max,
+                                   kpi_settings_from_config(config))
+        metrics['status'] = 'ok' if bag.log.n == scenario.sim.n_steps else (
+            f'bag holds {bag.log.n} of {scenario.sim.n_steps} steps')
+        wall['read_bag_and_kpis'] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        reference = run(scenario, controller)
+        metrics['equivalence'] = {
+            'reference': 'auv-nacfb sim (in-process) with the same configuration and seed',
+            'max_position_difference_m': max_position_difference(bag.log, reference.log),
+            'rows_compared': min(bag.log.n, reference.log.n)}
+        wall['in_process_reference'] = time.perf_counter() - t0
+        paths = _finish_run_dir(stage, bag, metrics, controller, scenario, wall, figures)
+    return RunSummary(out, metrics, [out / 'figures' / path.name for path in paths],
+                      metrics['status'])

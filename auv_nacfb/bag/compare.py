@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from auv_nacfb.bag.common import BAD_INPUT, EXIT_OK, bad_input, check_out, load_run, run_label
+from auv_nacfb.bag.files import atomic_output, writing
 from auv_nacfb.bag.reader import resolve_bag_path
 from auv_nacfb.core.metrics import format_kpi_table
 from auv_nacfb.core.runlog import TAU_LABELS
@@ -76,7 +77,9 @@ def compare_bags(paths: Sequence[str | Path], out: str | Path | None = None,
                  labels: Sequence[str] | None = None) -> tuple[Path, str]:
     """Overlay several runs (figures 6-13) and tabulate their KPIs.
 
-    Writes ``out/fig*.png``, ``out/compare.md`` and ``out/compare.csv``.
+    Writes ``out/fig*.png``, ``out/compare.md`` and ``out/compare.csv``, under a temporary
+    name renamed into place once all are complete (:func:`~auv_nacfb.bag.files.atomic_output`;
+    an :class:`~auv_nacfb.bag.files.OutputError` leaves no ``out``).
 
     Parameters
     ----------
@@ -92,7 +95,6 @@ def compare_bags(paths: Sequence[str | Path], out: str | Path | None = None,
     (Path, str)
         The output directory and the Markdown it wrote.
     """
-    from auv_nacfb.plots import make_figures
     if len(paths) < 2:
         raise ValueError(f'compare needs at least two bags, got {len(paths)}')
     bags = [resolve_bag_path(p) for p in paths]
@@ -119,8 +121,19 @@ def compare_bags(paths: Sequence[str | Path], out: str | Path | None = None,
         if run.inputs.tau_max != loaded[0].inputs.tau_max:
             notes.append(f'tau_max of {label} {list(run.inputs.tau_max)} differs from '
                          f"{labels[0]}'s; figure 13 draws {labels[0]}'s limits")
-    make_figures([(label, r.run.log) for label, r in zip(labels, loaded, strict=True)],
-                 reference, out, vehicle_limits=loaded[0].inputs.tau_max)
+    with atomic_output(out) as dest:
+        markdown = _write_comparison(dest, labels, loaded, metadata, notes, reference)
+    return out, markdown
+
+
+def _write_comparison(out: Path, labels: Sequence[str], loaded: Sequence[Any],
+                      metadata: Sequence[Mapping], notes: Sequence[str],
+                      reference: np.ndarray) -> str:
+    """Write the overlaid figures, compare.md and compare.csv into ``out``; return the md."""
+    from auv_nacfb.plots import make_figures
+    with writing(out):
+        make_figures([(label, r.run.log) for label, r in zip(labels, loaded, strict=True)],
+                     reference, out, vehicle_limits=loaded[0].inputs.tau_max)
     with_kpi = [(label, r.kpi) for label, r in zip(labels, loaded, strict=True)
                 if r.kpi is not None]
     runs_table = ['| run | bag | controller | seed | status | config sha256 |', '|' + '---|' * 6]
@@ -136,15 +149,17 @@ def compare_bags(paths: Sequence[str | Path], out: str | Path | None = None,
         *(f'Note: {note}.' for note in notes),
         *(f'Note: {label} has fewer than 2 complete rows: no KPIs.'
           for label, r in zip(labels, loaded, strict=True) if r.kpi is None)]).rstrip() + '\n'
-    (out / 'compare.md').write_text(markdown, encoding='utf-8')
+    with writing(out / 'compare.md'):
+        (out / 'compare.md').write_text(markdown, encoding='utf-8')
     rows = [kpi_csv_row(label, r.bag, m, r.kpi)
             for label, r, m in zip(labels, loaded, metadata, strict=True)]
-    with (out / 'compare.csv').open('w', newline='', encoding='utf-8') as stream:
+    with writing(out / 'compare.csv'), \
+            (out / 'compare.csv').open('w', newline='', encoding='utf-8') as stream:
         writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
         writer.writeheader()
         for row in rows:
             writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in row.items()})
-    return out, markdown
+    return markdown
 
 
 def add_compare_parser(subparsers: Any) -> argparse.ArgumentParser:

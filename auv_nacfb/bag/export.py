@@ -1,7 +1,9 @@
 """Export a bag as CSV and JSON: ``auv-nacfb export BAG --out DIR``.
 
 One CSV per topic of the run (SI units in the headers, floats exact) and ``run_info.json``;
-viewer and unknown topics are skipped.
+viewer and unknown topics are skipped. The directory is written under a temporary name and
+renamed into place once every file is complete (:func:`~auv_nacfb.bag.files.atomic_output`):
+a full disk leaves no directory of truncated CSVs.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 from rosbags.highlevel import AnyReader
 
 from auv_nacfb.bag.common import BAD_INPUT, EXIT_OK, bad_input, check_out
+from auv_nacfb.bag.files import atomic_output, writing
 from auv_nacfb.bag.reader import (
     decode_array,
     decode_desired_path,
@@ -46,7 +49,7 @@ def write_csv(path: Path, header: Sequence[str], ints: Sequence[np.ndarray],
     """Write integer columns, then float columns (``repr``: exact round trip); return rows."""
     int_rows = np.column_stack(ints).tolist() if ints else [[] for _ in range(len(floats))]
     float_rows = np.asarray(floats, dtype=float).tolist()
-    with path.open('w', encoding='utf-8', newline='') as stream:
+    with writing(path), path.open('w', encoding='utf-8', newline='') as stream:
         stream.write(','.join(header) + '\n')
         stream.writelines(','.join([*map(str, i), *map(repr, f)]) + '\n'
                           for i, f in zip(int_rows, float_rows, strict=True))
@@ -67,6 +70,12 @@ def export_bag(path: str | Path, out: str | Path) -> dict[str, int]:
     -------
     dict[str, int]
         File name -> rows written (``run_info.json``: 1), plus ``'skipped: TOPIC'`` -> count.
+
+    Raises
+    ------
+    OutputError
+        A file cannot be written (full disk, read-only file system, ...); nothing of
+        ``out`` is left behind.
     """
     from auv_nacfb.bag.writer import typestore
     from auv_nacfb.core.frames import pitch_yaw_from_quaternion
@@ -76,7 +85,8 @@ def export_bag(path: str | Path, out: str | Path) -> dict[str, int]:
     check_out(out, [bag])
     contract = load_contract()
     by_name = {spec.name: spec for spec in contract.topics.values()}
-    with AnyReader([bag], default_typestore=typestore()) as reader:
+    with AnyReader([bag], default_typestore=typestore()) as reader, \
+            atomic_output(out) as dest:
         types = {c.topic: c.msgtype for c in reader.connections}
         if not any(c.topic == contract.topic('odom').name and c.msgcount
                    for c in reader.connections):
@@ -87,7 +97,7 @@ def export_bag(path: str | Path, out: str | Path) -> dict[str, int]:
         for connection, timestamp, raw in reader.messages():
             raws.setdefault(connection.topic, []).append(raw)
             times.setdefault(connection.topic, []).append(timestamp)
-        out.mkdir(parents=True)
+        dest.mkdir()
         written: dict[str, int] = {}
         order = {spec.name: i for i, spec in enumerate(contract.topics.values())}
         for topic in sorted(raws, key=lambda name: (order.get(name, len(order)), name)):
@@ -105,7 +115,7 @@ def export_bag(path: str | Path, out: str | Path) -> dict[str, int]:
                           *(_header(n, 'rad/s') for n in 'pqr')]
                 floats = np.column_stack((stamps / _NS_PER_S, pose, theta, np.unwrap(psi),
                                           twist))
-                written['odom.csv'] = write_csv(out / 'odom.csv', header, [log_time, stamps],
+                written['odom.csv'] = write_csv(dest / 'odom.csv', header, [log_time, stamps],
                                                 floats)
             elif key in ('wrench_cmd', 'wrench_applied', 'disturbance'):
                 stamps, wrench = decode_wrench(reader, msgtype, raws[topic])
@@ -114,31 +124,32 @@ def export_bag(path: str | Path, out: str | Path) -> dict[str, int]:
                           *(_header(n, f['unit']) for n, f in fields)]
                 floats = np.column_stack([stamps / _NS_PER_S] + [
                     wrench[:, _WRENCH_FIELDS[f['field']]] for _, f in fields])
-                written[f'{key}.csv'] = write_csv(out / f'{key}.csv', header,
+                written[f'{key}.csv'] = write_csv(dest / f'{key}.csv', header,
                                                   [log_time, stamps], floats)
             elif key in ('path_error', 'controller_state'):
                 labels, data = decode_array(reader, msgtype, raws[topic], f'{bag} {topic}')
                 units = dict(zip(spec.labels, spec.units, strict=True)) if spec.units else {}
                 units = {**COMMON_TELEMETRY_UNITS, **units}
                 header = ['log_time [ns]', *(_header(n, units.get(n, '?')) for n in labels)]
-                written[f'{key}.csv'] = write_csv(out / f'{key}.csv', header, [log_time], data)
+                written[f'{key}.csv'] = write_csv(dest / f'{key}.csv', header, [log_time], data)
             elif key == 'desired_path':
                 points = decode_desired_path(reader, raws[topic], msgtype)
                 written['desired_path.csv'] = write_csv(
-                    out / 'desired_path.csv', [_header(n, 'm') for n in 'xyz'], [], points)
+                    dest / 'desired_path.csv', [_header(n, 'm') for n in 'xyz'], [], points)
             elif key == 'clock':
                 clock = np.array([
                     int(m.clock.sec) * _NS_PER_S + int(m.clock.nanosec) for m in
                     (reader.deserialize(raw, msgtype) for raw in raws[topic])], dtype=np.int64)
-                written['clock.csv'] = write_csv(out / 'clock.csv',
+                written['clock.csv'] = write_csv(dest / 'clock.csv',
                                                  ['log_time [ns]', 'clock [ns]', 't [s]'],
                                                  [log_time, clock],
                                                  (clock / _NS_PER_S)[:, None])
             elif key == 'run_info':
                 text = reader.deserialize(raws[topic][-1], msgtype).data
-                (out / 'run_info.json').write_text(
-                    json.dumps(json.loads(text), indent=2, sort_keys=True) + '\n',
-                    encoding='utf-8')
+                with writing(dest / 'run_info.json'):
+                    (dest / 'run_info.json').write_text(
+                        json.dumps(json.loads(text), indent=2, sort_keys=True) + '\n',
+                        encoding='utf-8')
                 written['run_info.json'] = 1
             else:
                 written[f'skipped: {topic}'] = len(raws[topic])

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from auv_nacfb.bag.common import BAD_INPUT, EXIT_OK, bad_input, check_out, load_run, run_label
+from auv_nacfb.bag.files import atomic_output
 from auv_nacfb.bag.reader import resolve_bag_path
 
 
@@ -18,18 +19,29 @@ def default_figures_dir(bag: Path) -> Path:
 def plot_bag(path: str | Path, out: str | Path | None = None) -> list[Path]:
     """Draw the paper's figures 6-13 of one bag into ``out`` (which must not exist).
 
+    The directory is drawn under a temporary name and renamed into place once all eight
+    figures are written (:func:`~auv_nacfb.bag.files.atomic_output`).
+
     Returns
     -------
     list of Path
         The PNG files (:data:`~auv_nacfb.plots.FIGURE_NAMES`).
+
+    Raises
+    ------
+    OutputError
+        A figure cannot be written (full disk, read-only file system, ...); ``out`` is not
+        left behind.
     """
     from auv_nacfb.plots import make_figures
     bag = resolve_bag_path(path)
     target = Path(out) if out is not None else default_figures_dir(bag)
     check_out(target, [bag])
     loaded = load_run(bag)
-    return make_figures([(run_label(loaded.run.metadata), loaded.run.log)],
-                        loaded.run.desired_path, target, vehicle_limits=loaded.inputs.tau_max)
+    with atomic_output(target) as dest:
+        files = make_figures([(run_label(loaded.run.metadata), loaded.run.log)],
+                             loaded.run.desired_path, dest, vehicle_limits=loaded.inputs.tau_max)
+    return [target / path.name for path in files]
 
 
 def add_plot_parser(subparsers: Any) -> argparse.ArgumentParser:

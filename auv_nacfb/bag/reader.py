@@ -91,13 +91,15 @@ def resolve_bag_path(path: str | Path) -> Path:
             with mcap.open('rb') as stream:
                 stream.seek(max(0, mcap.stat().st_size - len(MCAP_MAGIC)))
                 if stream.read() != MCAP_MAGIC:
-                    raise ValueError(f'{mcap} has no MCAP footer (its writer was probably '
-                                     'killed; metadata.yaml is stale): `auv-nacfb bag recover '
-                                     f'{bag}` rewrites it into a readable bag')
+                    raise ValueError(f'{mcap} has no MCAP footer (the bag is incomplete: '
+                                     'its writer was killed or stopped by a write error such '
+                                     'as a full disk; metadata.yaml is stale): `auv-nacfb bag '
+                                     f'recover {bag}` rewrites it into a readable bag')
         return bag
     if any(bag.glob('*.mcap')):
-        raise ValueError(f'{bag} has an .mcap file but no metadata.yaml: its writer was '
-                         f'probably killed; `auv-nacfb bag recover {bag}` rewrites it into a '
+        raise ValueError(f'{bag} has an .mcap file but no metadata.yaml: the bag is '
+                         'incomplete (its writer was killed or stopped by a write error such '
+                         f'as a full disk); `auv-nacfb bag recover {bag}` rewrites it into a '
                          'readable bag')
     raise ValueError(f'{given} is not a rosbag2 directory (no metadata.yaml, no .mcap)')
 

@@ -28,6 +28,7 @@ import json
 import struct
 import sys
 from collections.abc import Iterator
+from contextlib import suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -38,6 +39,7 @@ from mcap.records import Channel, Chunk, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rosbags.rosbag2.metadata import parse_qos
 
+from auv_nacfb.bag.files import atomic_output, writing
 from auv_nacfb.bag.writer import (
     DEFAULT_CHUNK_SIZE,
     RUN_INFO_KEY,
@@ -292,6 +294,9 @@ def recover_bag(source: str | Path, out: str | Path | None = None) -> RecoveryRe
         (then no output is left behind).
     FileExistsError
         ``out`` exists.
+    OutputError
+        The new bag cannot be written (full disk, read-only file system, ...); it is not
+        left behind.
     """
     source = Path(source)
     bag_dir, files = _input_files(source)
@@ -305,32 +310,37 @@ def recover_bag(source: str | Path, out: str | Path | None = None) -> RecoveryRe
     report = RecoveryReport(source=source, out=out, files=files,
                             bytes_total=sum(f.stat().st_size for f in files))
     compress = any(_first_chunk_compression(f) == 'zstd' for f in files)
-    writer = _Rosbag2Writer(out, DEFAULT_CHUNK_SIZE, compress)
-    salvage = _Salvage(writer, old, report)
-    writer.open()  # creates ``out``; from here on a failure removes what was written
-    try:
-        for path in files:
-            position, stopped = _salvage_file(path, salvage)
-            report.bytes_used += position
-            if stopped:
-                report.complete = False
-                report.tail = f'{path.name}: {stopped}'
-                break
-        if report.message_count == 0:
-            raise ValueError(f'{source}: no complete chunk, nothing to recover '
-                             f'({report.tail or "no messages"})')
-        run_info = salvage.run_info or ((old or {}).get('custom_data') or {}).get(RUN_INFO_KEY)
-        for key, value in ((old or {}).get('custom_data') or {}).items():
-            writer.set_custom_data(key, str(value))
-        if run_info:
-            writer.set_custom_data(RUN_INFO_KEY, run_info)
-        report.old_metadata = _describe_old(old, report)
-        writer.set_custom_data(RECOVERED_KEY, json.dumps(report.as_dict(), sort_keys=True))
-    except BaseException:
-        writer.abort()
-        _remove_new_bag(out)
-        raise
-    writer.close()
+    # Written under a temporary name, renamed to ``out`` once closed: a failure (nothing to
+    # salvage, a full disk) leaves no half-written bag behind.
+    with atomic_output(out) as dest:
+        writer = _Rosbag2Writer(dest, DEFAULT_CHUNK_SIZE, compress)
+        salvage = _Salvage(writer, old, report)
+        writer.open()
+        try:
+            for path in files:
+                position, stopped = _salvage_file(path, salvage)
+                report.bytes_used += position
+                if stopped:
+                    report.complete = False
+                    report.tail = f'{path.name}: {stopped}'
+                    break
+            if report.message_count == 0:
+                raise ValueError(f'{source}: no complete chunk, nothing to recover '
+                                 f'({report.tail or "no messages"})')
+            run_info = salvage.run_info or ((old or {}).get('custom_data') or {}).get(
+                RUN_INFO_KEY)
+            for key, value in ((old or {}).get('custom_data') or {}).items():
+                writer.set_custom_data(key, str(value))
+            if run_info:
+                writer.set_custom_data(RUN_INFO_KEY, run_info)
+            report.old_metadata = _describe_old(old, report)
+            writer.set_custom_data(RECOVERED_KEY, json.dumps(report.as_dict(), sort_keys=True))
+            with writing(dest):
+                writer.close()
+        except BaseException:
+            with suppress(Exception):
+                writer.abort()
+            raise
     return report
 
 
@@ -384,18 +394,6 @@ def _describe_old(old: dict | None, report: RecoveryReport) -> str:
     if claimed == found:
         return 'present (its counts agree with the recovered ones)'
     return 'stale (its counts differ from the recovered ones)'
-
-
-def _remove_new_bag(out: Path) -> None:
-    """Delete the partial output of a failed recovery (files this module created)."""
-    if not out.is_dir():
-        return
-    for name in ('metadata.yaml', f'{out.name}.mcap'):
-        (out / name).unlink(missing_ok=True)
-    try:
-        out.rmdir()
-    except OSError:
-        pass
 
 
 def format_report(report: RecoveryReport) -> str:

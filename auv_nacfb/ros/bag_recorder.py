@@ -68,11 +68,13 @@ The node has its own main loop (:func:`main`), not the other nodes'
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import sys
 import time
 from array import array
 from collections.abc import Callable, Sequence
+from contextlib import suppress
 from pathlib import Path
 from typing import Any
 
@@ -84,6 +86,7 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 from auv_nacfb.bag.cdr import array_t_ns, header_stamp_ns
+from auv_nacfb.bag.files import OutputError
 from auv_nacfb.bag.viewer import VIEWER_TOPICS, LiveViewerTopics
 from auv_nacfb.bag.writer import (
     DEFAULT_CHUNK_SIZE,
@@ -107,6 +110,8 @@ from auv_nacfb.ros.params import (
 NODE_NAME = 'bag_recorder'
 EXIT_OK = 0
 EXIT_CONFIG = 2
+#: The bag cannot be written (full disk, read-only file system, unwritable directory).
+EXIT_WRITE_FAILED = 6
 #: Subscription queue depth: room for a burst while a chunk is written (the publishers'
 #: own depth is the contract's).
 RECORDER_DEPTH = 1000
@@ -196,8 +201,14 @@ class BagRecorder(Node):
 
         self._writer = _Rosbag2Writer(self.bag_path, chunk_size, compress)
         self._writer.set_custom_data(RUN_INFO_KEY, self._run_info)
-        self._writer.open()
+        try:
+            self._writer.open()
+        except OSError as error:
+            shutil.rmtree(self.bag_path, ignore_errors=True)  # it did not exist (bag.path)
+            raise OutputError(self.bag_path, error) from error
         self._closed = False
+        #: The first write error (then nothing more is written; :func:`main` exits 6).
+        self.write_error: OutputError | None = None
         self._last_clock: int | None = None
         self._run_info_written = False
         self.counts: dict[str, int] = {}
@@ -373,21 +384,25 @@ class BagRecorder(Node):
             began = time.perf_counter_ns()
             taken = 0
             subscription = holder[0]
-            while True:
-                stamp = self._log_time(kind, raw)
-                if not self._run_info_written:
-                    self._write_run_info(stamp)
-                write(connection, stamp, raw)
-                if viewer is not None:
-                    viewer(stamp, raw)
-                taken += 1
-                if taken >= DRAIN_BATCH:
-                    break
-                with subscription.handle:
-                    taken_message = subscription.handle.take_message(subscription.msg_type, True)
-                if taken_message is None:
-                    break
-                raw = taken_message[0]
+            try:
+                while True:
+                    stamp = self._log_time(kind, raw)
+                    if not self._run_info_written:
+                        self._write_run_info(stamp)
+                    write(connection, stamp, raw)
+                    if viewer is not None:
+                        viewer(stamp, raw)
+                    taken += 1
+                    if taken >= DRAIN_BATCH:
+                        break
+                    with subscription.handle:
+                        taken_message = subscription.handle.take_message(
+                            subscription.msg_type, True)
+                    if taken_message is None:
+                        break
+                    raw = taken_message[0]
+            except OSError as error:   # a full disk, ...: stop, leave the bag incomplete
+                self._write_failed(error)
             counts[topic] += taken
             spent = time.perf_counter_ns() - began
             self._callback_ns += spent
@@ -444,19 +459,41 @@ class BagRecorder(Node):
                 'cpu_time_s': time.process_time() - self._cpu_started,
                 'wall_time_s': time.monotonic() - self._started}
 
+    def _write_failed(self, error: OSError) -> None:
+        """Stop recording at the first write error, leaving the bag visibly incomplete.
+
+        The ``.mcap`` keeps its complete chunks but gets no summary or footer, and the bag
+        no ``metadata.yaml``: ``auv-nacfb info`` reports it incomplete and ``auv-nacfb bag
+        recover`` salvages the complete chunks (docs/bags.md).
+        """
+        if self.write_error is None:
+            self.write_error = OutputError(self.bag_path, error)
+        self._closed = True
+        with suppress(Exception):
+            self._writer.abort()   # closes the file without summary; a flush may fail again
+        with suppress(OSError):
+            (self.bag_path / 'metadata.yaml.tmp').unlink(missing_ok=True)
+
     def close(self) -> None:
-        """Finish the bag: the open chunk, the MCAP summary and ``metadata.yaml``."""
+        """Finish the bag: the open chunk, the MCAP summary and ``metadata.yaml``.
+
+        A write error here, as during the run, leaves the bag incomplete (:attr:`write_error`).
+        """
         if self._closed:
             return
-        self._closed = True
-        if self._viewer_topics is not None:
-            self._write_viewer(self._viewer_topics.finish())
-        if not self._run_info_written:
-            self._write_run_info(self._last_clock if self._last_clock is not None
-                                 else self._receive_time())
-        stats = self.statistics()
-        self._writer.set_custom_data(RECORDER_STATS_KEY, json.dumps(stats, sort_keys=True))
-        self._writer.close()
+        try:
+            if self._viewer_topics is not None:
+                self._write_viewer(self._viewer_topics.finish())
+            if not self._run_info_written:
+                self._write_run_info(self._last_clock if self._last_clock is not None
+                                     else self._receive_time())
+            self._closed = True
+            stats = self.statistics()
+            self._writer.set_custom_data(RECORDER_STATS_KEY, json.dumps(stats, sort_keys=True))
+            self._writer.close()
+        except OSError as error:
+            self._write_failed(error)
+            return
         self.get_logger().info(
             f"bag closed: {self.bag_path}, {stats['messages_total']} messages "
             f"({', '.join(f'{t} {n}' for t, n in stats['messages'].items())}); callbacks "
@@ -467,7 +504,11 @@ class BagRecorder(Node):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the recorder until SIGINT/SIGTERM; return the exit code (0, or 2 on bad params).
+    """Run the recorder until SIGINT/SIGTERM; return the exit code.
+
+    0, or 2 on bad parameters, or 6 (:data:`EXIT_WRITE_FAILED`) when the bag cannot be
+    written (at start-up, during the run or at the close: one error line, the bag left
+    incomplete for ``auv-nacfb bag recover``).
 
     rclpy's own signal handling is off: a signal only asks to stop, then the queued
     messages are drained (:data:`DRAIN_IDLE`) and the bag closed before rclpy shuts down.
@@ -483,10 +524,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_CONFIG
     try:
         node = BagRecorder()
-    except RecorderError as exc:
+    except (RecorderError, OutputError) as exc:
         rclpy.logging.get_logger(NODE_NAME).error(str(exc))
         rclpy.try_shutdown()
-        return EXIT_CONFIG
+        return EXIT_CONFIG if isinstance(exc, RecorderError) else EXIT_WRITE_FAILED
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
@@ -501,13 +542,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         while not stop and time.monotonic() < settle:
             executor.spin_once(timeout_sec=0.02)
         node.subscribe_odom(node.missing_publishers() if missing else [])
-        while not stop:
+        while not stop and node.write_error is None:
             executor.spin_once(timeout_sec=0.1)
             time.sleep(BATCH_PERIOD)  # let messages queue: one wake-up takes many
         deadline = time.monotonic() + DRAIN_MAX
         idle_since = time.monotonic()
         seen = node.total()
-        while time.monotonic() < deadline and time.monotonic() - idle_since < DRAIN_IDLE:
+        while node.write_error is None and time.monotonic() < deadline \
+                and time.monotonic() - idle_since < DRAIN_IDLE:
             executor.spin_once(timeout_sec=0.05)
             if node.total() != seen:
                 seen, idle_since = node.total(), time.monotonic()
@@ -516,10 +558,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         node.close()
+        if node.write_error is not None:
+            rclpy.logging.get_logger(NODE_NAME).error(
+                f'{node.write_error}; recording stopped after {node.total()} messages, the bag '
+                f'is incomplete: `auv-nacfb bag recover {node.bag_path}` salvages its '
+                'complete chunks')
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-    return EXIT_OK
+    return EXIT_OK if node.write_error is None else EXIT_WRITE_FAILED
 
 
 if __name__ == '__main__':
