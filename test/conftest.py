@@ -35,3 +35,33 @@ def no_odom_bag(tmp_path: Path) -> Path:
         message = store.types['std_msgs/msg/String'](data='{}')
         writer.write(connection, 0, store.serialize_cdr(message, 'std_msgs/msg/String'))
     return path
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path: Path):
+    """Return ``mount(size, readonly=False) -> Path``: a tmpfs of its own (full disk, EROFS).
+
+    Needs root (as here and in CI); the test is skipped when the mount is refused. Every
+    mount is unmounted after the test.
+    """
+    import os
+    import subprocess
+
+    mounted: list[Path] = []
+
+    def mount(size: str, readonly: bool = False) -> Path:
+        point = tmp_path / f'mnt{len(mounted)}'
+        point.mkdir()
+        options = f'size={size}' + (',ro' if readonly else '')
+        if os.geteuid() != 0 or subprocess.run(
+                ['mount', '-t', 'tmpfs', '-o', options, 'tmpfs', str(point)],
+                capture_output=True).returncode != 0:
+            pytest.skip('mounting a tmpfs needs root (and CAP_SYS_ADMIN)')
+        mounted.append(point)
+        return point
+
+    try:
+        yield mount
+    finally:
+        for point in reversed(mounted):
+            subprocess.run(['umount', str(point)], capture_output=True)
