@@ -508,3 +508,46 @@ def test_live_viewer_topics_equal_the_writers(tmp_path, path_error_first):
             assert ours.markers[0].header == theirs.markers[0].header
             p, q = ours.markers[1].pose.position, theirs.markers[1].pose.position
             assert abs(p.x - q.x) + abs(p.y - q.y) + abs(p.z - q.z) < 1e-9
+
+
+def test_a_full_disk_stops_the_recorder_with_exit_6_and_an_incomplete_bag(
+        tmp_path, small_tmpfs, publisher, recorders, capsys):
+    """ENOSPC mid-run (128 kB tmpfs): one line, exit 6; info says incomplete, recover works."""
+    from auv_nacfb.bag.recover import recover_bag
+    from auv_nacfb.cli import main as cli_main
+    bag = small_tmpfs('128k') / 'bag'
+    recorder = Recorder(bag, tmp_path / 'recorder.log', ('-p', 'bag.viewer:=false'))
+    recorders.append(recorder)
+    publisher.wait_for_recorder(recorder)
+    deadline = time.monotonic() + 60.0
+    while recorder.process.poll() is None and time.monotonic() < deadline:
+        _publish_steps(publisher, 50)     # ~100 kB of messages per batch
+        publisher.spin(0.2)
+    assert recorder.stop() == 6, recorder.output()
+    out = recorder.output()
+    assert 'Traceback' not in out, out
+    errors = [line for line in out.splitlines() if '[ERROR]' in line]
+    assert len(errors) == 1, out
+    assert f'cannot write {bag}: [Errno 28] No space left on device; recording stopped' \
+        in errors[0], out
+    assert f'auv-nacfb bag recover {bag}' in errors[0]
+    assert not (bag / 'metadata.yaml').exists()
+    assert sorted(p.name for p in bag.iterdir()) == ['bag.mcap']
+
+    capsys.readouterr()
+    assert cli_main(['info', str(bag)]) == 2
+    assert 'the bag is incomplete' in capsys.readouterr().err
+    report = recover_bag(bag, tmp_path / 'recovered')
+    assert not report.complete and report.message_count > 0, report.as_dict()
+
+
+def test_a_read_only_bag_directory_stops_the_recorder_with_exit_6(tmp_path, small_tmpfs,
+                                                                  domain, recorders):
+    """EROFS at start-up: one line naming bag.path, exit 6, nothing published."""
+    bag = small_tmpfs('1m', readonly=True) / 'bag'
+    recorder = Recorder(bag, tmp_path / 'recorder.log')
+    recorders.append(recorder)
+    assert recorder.process.wait(30) == 6, recorder.output()
+    errors = [line for line in recorder.output().splitlines() if '[ERROR]' in line]
+    assert len(errors) == 1 and errors[0].endswith(
+        f'cannot write {bag}: [Errno 30] Read-only file system'), recorder.output()
