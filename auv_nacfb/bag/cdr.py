@@ -474,3 +474,89 @@ def odometry_pose(raw: bytes) -> tuple[float, ...] | None:
     except struct.error:
         return None
     return pose if all(math.isfinite(value) for value in pose) else None
+
+
+# --- diagnostic_msgs/DiagnosticArray (/diagnostics) --------------------------------------------
+
+@dataclass(frozen=True)
+class DiagnosticStatus:
+    """One diagnostic_msgs/DiagnosticStatus of a ``/diagnostics`` message, as plain data.
+
+    Attributes
+    ----------
+    name : str
+        The status name, ``auv_nacfb/<node>`` for the package's nodes.
+    level : int
+        0 OK, 1 WARN, 2 ERROR, 3 STALE.
+    message : str
+        The one-line message.
+    hardware_id : str
+        ``auv_nacfb`` for the package's nodes.
+    values : dict[str, str]
+        The key/value pairs (counters, the controller's ``mode``, the plant's
+        ``run_status``), in message order.
+    """
+
+    name: str
+    level: int
+    message: str
+    hardware_id: str
+    values: dict[str, str]
+
+
+def _string(raw: bytes, pos: int, endian: str) -> tuple[str, int]:
+    """Return the CDR string at buffer index ``pos`` (aligned there) and the index after it."""
+    pos = _align(pos, 4)
+    (length,) = struct.unpack_from(endian + 'I', raw, pos)
+    if length < 1 or pos + 4 + length > len(raw):
+        raise struct.error(f'CDR string of length {length} at {pos} runs past the message')
+    return raw[pos + 4:pos + 3 + length].decode('utf-8', errors='replace'), pos + 4 + length
+
+
+def _count(raw: bytes, pos: int, endian: str) -> tuple[int, int]:
+    """Return the CDR sequence length at ``pos`` (aligned there) and the index after it."""
+    pos = _align(pos, 4)
+    (count,) = struct.unpack_from(endian + 'I', raw, pos)
+    if count > len(raw):     # every element takes at least one byte
+        raise struct.error(f'CDR sequence of {count} elements in {len(raw)} bytes')
+    return count, pos + 4
+
+
+def diagnostic_array(raw: bytes | memoryview) -> tuple[int, list[DiagnosticStatus]] | None:
+    """Decode a diagnostic_msgs/DiagnosticArray: its header stamp (ns) and its statuses.
+
+    Plain CDR, either endianness, any frame id and strings: the type is walked field by
+    field (Header, then ``sequence<DiagnosticStatus>``: byte ``level``, strings ``name``,
+    ``message``, ``hardware_id``, ``sequence<KeyValue>`` of two strings), with the layouts'
+    alignment rule. ``test/test_cdr.py`` checks it against rclpy's serialisation.
+
+    Returns
+    -------
+    (int, list of DiagnosticStatus) or None
+        None for bytes that are no complete DiagnosticArray.
+    """
+    raw = bytes(raw)
+    stamp = header_stamp_ns(raw)
+    endian = _endian(raw)
+    if stamp is None or endian is None:
+        return None
+    try:
+        _, pos = _string(raw, _STAMP_END, endian)               # header.frame_id
+        count, pos = _count(raw, pos, endian)
+        statuses = []
+        for _ in range(count):
+            if pos >= len(raw):
+                return None
+            level = raw[pos]
+            name, pos = _string(raw, pos + 1, endian)
+            message, pos = _string(raw, pos, endian)
+            hardware_id, pos = _string(raw, pos, endian)
+            pairs, pos = _count(raw, pos, endian)
+            values = {}
+            for _ in range(pairs):
+                key, pos = _string(raw, pos, endian)
+                values[key], pos = _string(raw, pos, endian)
+            statuses.append(DiagnosticStatus(name, level, message, hardware_id, values))
+    except struct.error:
+        return None
+    return stamp, statuses

@@ -1,8 +1,9 @@
 """Describe a run bag: ``auv-nacfb info BAG [--json]``.
 
 Topics, types, message counts (read from the ``.mcap`` and checked against
-``metadata.yaml``), rates, QoS, the time span, the run metadata and the KPI table computed
-with the bag's own configuration (:func:`~auv_nacfb.bag.common.load_run`).
+``metadata.yaml``), rates, QoS, the time span, the run metadata (with how the run ended),
+the faults and mode changes of ``/diagnostics`` (:mod:`auv_nacfb.bag.diagnostics`) and the
+KPI table computed with the bag's own configuration (:func:`~auv_nacfb.bag.common.load_run`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any
 from rosbags.highlevel import AnyReader
 
 from auv_nacfb.bag.common import BAD_INPUT, EXIT_OK, bad_input, load_run
+from auv_nacfb.bag.diagnostics import FAULT_LINES, format_faults, summarize
 from auv_nacfb.bag.reader import bag_metadata_yaml
 from auv_nacfb.core.metrics import format_kpi_table
 
@@ -38,7 +40,7 @@ def _format_time(ns: int) -> str:
 
 
 def bag_info(path: str | Path) -> dict:
-    """Describe a bag: storage, topics (counts, rates, QoS), time span, run metadata, KPIs.
+    """Describe a bag: storage, topics (counts, rates, QoS), time span, run metadata, faults, KPIs.
 
     Message counts and stamps come from reading every message of the ``.mcap`` and are
     compared with what ``metadata.yaml`` claims (``counts_agree``).
@@ -103,10 +105,12 @@ def bag_info(path: str | Path) -> dict:
         'message_count': total, 'counts_agree': not mismatches, 'count_mismatches': mismatches,
         'topics': topics,
         'run': {key: metadata.get(key) for key in
-                ('controller', 'seed', 'status', 'package_version', 'git_revision',
+                ('controller', 'seed', 'status', 'status_reason', 'package_version',
+                 'git_revision',
                  'config_sha256', 'source', 'dt_s', 'duration_s')},
         'config_sha256_matches': sha_ok,
         'recovered': _recovered(meta),
+        'faults': summarize(loaded.run.diagnostics) if loaded.run.diagnostics else None,
         'rows': log.n, 'kpi_rows': loaded.kpi_rows,
         'kpi_inputs': {'tau_max': list(loaded.inputs.tau_max),
                        'convergence_radius_m': loaded.inputs.settings.convergence_radius,
@@ -124,8 +128,8 @@ def _recovered(meta: Mapping) -> dict | None:
         return {'note': text}
 
 
-def format_info(info: Mapping) -> str:
-    """Format :func:`bag_info` for the terminal."""
+def format_info(info: Mapping, fault_lines: int = FAULT_LINES) -> str:
+    """Format :func:`bag_info` for the terminal (at most ``fault_lines`` changes listed)."""
     files = ', '.join(f'{name} {_format_bytes(size)}' for name, size in info['files'].items())
     lines = [f"bag       {info['path']}",
              f"storage   {info['storage']} (rosbag2 version {info['version']}, compression "
@@ -144,6 +148,8 @@ def format_info(info: Mapping) -> str:
                 else ' (DIFFERS from the hash of the stored config)')
     lines += [f"run       controller {run['controller']}, seed {run['seed']}, status "
               f"{run['status']}, dt {run['dt_s']} s, duration {run['duration_s']} s",
+              *([f"          status: {run['status_reason']}"] if run.get('status_reason')
+                else []),
               f"          auv_nacfb {run['package_version']}, git {run['git_revision']}",
               f'          config sha256 {sha}',
               f"          source: {run['source']}"]
@@ -152,6 +158,7 @@ def format_info(info: Mapping) -> str:
         lines.append(f"recovered by `auv-nacfb bag recover` from {rec.get('source')}: "
                      + ('the input was complete' if rec.get('complete') else
                         f"the input was truncated ({rec.get('tail')})"))
+    lines += format_faults(info.get('faults'), fault_lines)
     lines.append('')
     width = max(len(t['name']) for t in info['topics'])
     type_width = max(len(str(t['type'])) for t in info['topics'])

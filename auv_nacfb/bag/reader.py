@@ -7,7 +7,10 @@ from the float64 ``t`` entry of ``/auv/path_error`` (exact), else from the odom 
 theta and psi are decoded from the odom quaternion (psi unwrapped to be continuous).
 
 Messages whose bytes have the writer's fixed layout are decoded with numpy in one go; any
-other message falls back to rosbags' deserialiser. Topics other than the run's (the viewer
+other message falls back to rosbags' deserialiser. ``/diagnostics`` is decoded with the
+byte parser of :mod:`auv_nacfb.bag.cdr` into :attr:`RunBag.diagnostics`; the run metadata
+is the last ``/auv/run_info`` message (a recorder writes one at the start, status ``live``,
+and one with the final status when it closes the bag). Topics other than the run's (the viewer
 topics ``/tf``, ``/tf_static``, ``/auv/markers``, ``/auv/trail``, or anything else) are
 counted in :attr:`RunBag.topic_counts` but not read.
 
@@ -19,7 +22,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +32,8 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 
 from auv_nacfb.bag.cdr import (
     CdrLayout,
+    DiagnosticStatus,
+    diagnostic_array,
     float64_multi_array_layout,
     odometry_layout,
     wrench_stamped_layout,
@@ -55,12 +60,16 @@ class RunBag:
         The run metadata (``/auv/run_info``, else metadata.yaml custom_data, else {}).
     topic_counts : dict[str, int]
         Messages per topic, as the bag's index reports them.
+    diagnostics : list of (int, DiagnosticStatus)
+        Every status of every ``/diagnostics`` message, as (log time in ns, status), in
+        log-time order (empty without the topic); :mod:`auv_nacfb.bag.diagnostics` reads it.
     """
 
     log: RunLog
     desired_path: np.ndarray
     metadata: dict
     topic_counts: dict[str, int]
+    diagnostics: list[tuple[int, DiagnosticStatus]] = field(default_factory=list)
 
 
 #: The last 8 bytes of a complete ``.mcap`` (its footer's closing magic).
@@ -266,8 +275,10 @@ def _columns(labels: tuple[str, ...], wanted: tuple[str, ...]) -> list[int | Non
 
 def _metadata(reader: AnyReader, raws: dict[str, list[bytes]], run_info: str, msgtype: str,
               bag_path: Path) -> dict:
+    # The last message: a recorder writes the metadata at the start (status live) and
+    # again, with the final status, when it closes the bag.
     if raws.get(run_info):
-        text = reader.deserialize(raws[run_info][0], msgtype).data
+        text = reader.deserialize(raws[run_info][-1], msgtype).data
     else:
         info = yaml.safe_load((bag_path / 'metadata.yaml').read_text(encoding='utf-8'))
         custom = info['rosbag2_bagfile_information'].get('custom_data') or {}
@@ -305,7 +316,7 @@ def read_run_bag(path: str | Path, contract: Contract | None = None) -> RunBag:
     contract = contract or load_contract()
     spec = {key: contract.topic(key) for key in
             ('odom', 'wrench_cmd', 'wrench_applied', 'disturbance', 'path_error',
-             'controller_state', 'desired_path', 'run_info')}
+             'controller_state', 'desired_path', 'run_info', 'diagnostics')}
     try:
         with AnyReader([bag_path], default_typestore=typestore()) as reader:
             types = {c.topic: c.msgtype for c in reader.connections}
@@ -333,7 +344,43 @@ def read_run_bag(path: str | Path, contract: Contract | None = None) -> RunBag:
         raise _bag_error(bag_path, str(err)) from None
     run.metadata = metadata
     return RunBag(log=run, desired_path=desired_path, metadata=metadata,
-                  topic_counts=dict(counts))
+                  topic_counts=dict(counts),
+                  diagnostics=decode_diagnostics(raws.get(spec['diagnostics'].name, []),
+                                                 times.get(spec['diagnostics'].name, []),
+                                                 f"{bag_path} {spec['diagnostics'].name}"))
+
+
+def decode_diagnostics(raws: list[bytes], times: list[int], where: str
+                       ) -> list[tuple[int, DiagnosticStatus]]:
+    """Decode diagnostic_msgs/DiagnosticArray messages (:func:`.cdr.diagnostic_array`).
+
+    Parameters
+    ----------
+    raws : list of bytes
+        The serialised messages.
+    times : list of int
+        Their log times, ns.
+    where : str
+        What the messages are (e.g. ``'BAG TOPIC'``), to start the error message.
+
+    Returns
+    -------
+    list of (int, DiagnosticStatus)
+        (log time, status) of every status, in log-time order.
+
+    Raises
+    ------
+    ValueError
+        If a message is no DiagnosticArray.
+    """
+    records = []
+    for k, (raw, t_ns) in enumerate(zip(raws, times, strict=True)):
+        decoded = diagnostic_array(raw)
+        if decoded is None:
+            raise ValueError(f'{where}: message {k} is no diagnostic_msgs/msg/DiagnosticArray')
+        records += [(t_ns, status) for status in decoded[1]]
+    records.sort(key=lambda record: record[0])
+    return records
 
 
 def decode_desired_path(reader: AnyReader, raws: list[bytes] | None, msgtype: str

@@ -13,8 +13,12 @@ schema record). QoS profiles come from the ``.mcap`` channel metadata, else from
 ``metadata.yaml``, else from the topic contract; type hashes from the old
 ``metadata.yaml``, else the Kilted typestore, else computed from the schema. The run
 metadata (custom_data ``auv_nacfb.run_info``) comes from the salvaged ``/auv/run_info``
-message, else from the old ``metadata.yaml``; custom_data ``auv_nacfb.recovered`` records
-what was recovered.
+message (the last one), else from the old ``metadata.yaml``; custom_data
+``auv_nacfb.recovered`` records what was recovered. A run status still ``live`` (the
+recorder never closed the bag) is replaced by the one the recovered messages give
+(:class:`~auv_nacfb.bag.diagnostics.RunEnd`: the plant's ``run_status`` on
+``/diagnostics``, else ``finished`` if the odometry reached the last step, else
+``interrupted``), written as one more ``/auv/run_info`` message at the last log time.
 
 Loss bound: the writer closes and flushes a chunk every 64 KiB (``DEFAULT_CHUNK_SIZE``),
 about 0.3 s of a 100 Hz run; a kill loses the open chunk and at most one chunk being
@@ -38,6 +42,8 @@ from mcap.records import Channel, Chunk, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rosbags.rosbag2.metadata import parse_qos
 
+from auv_nacfb.bag.cdr import diagnostic_array, header_stamp_ns
+from auv_nacfb.bag.diagnostics import LIVE, RunEnd
 from auv_nacfb.bag.writer import (
     DEFAULT_CHUNK_SIZE,
     RUN_INFO_KEY,
@@ -105,6 +111,10 @@ class RecoveryReport:
         'missing', 'present' or 'stale (...)': the state of the input's metadata.yaml.
     skipped_messages : int
         Messages of complete chunks on a channel without a Channel record (not written).
+    run_status : str
+        The run status of the new bag's metadata ('' without run metadata).
+    run_status_reason : str
+        Why (the metadata's ``status_reason``; for a ``live`` bag, what was recovered).
     """
 
     source: Path
@@ -117,6 +127,8 @@ class RecoveryReport:
     tail: str = ''
     old_metadata: str = 'missing'
     skipped_messages: int = 0
+    run_status: str = ''
+    run_status_reason: str = ''
 
     @property
     def message_count(self) -> int:
@@ -136,6 +148,7 @@ class RecoveryReport:
                 'complete': self.complete, 'tail': self.tail,
                 'bytes_total': self.bytes_total, 'bytes_used': self.bytes_used,
                 'old_metadata': self.old_metadata, 'skipped_messages': self.skipped_messages,
+                'run_status': self.run_status,
                 'first_ns': None if span is None else span[0],
                 'last_ns': None if span is None else span[1],
                 'counts': {name: t.count for name, t in self.topics.items()}}
@@ -209,6 +222,7 @@ class _Salvage:
         self.channels: dict[int, Channel] = {}
         self.connections: dict[tuple[str, str], Any] = {}
         self.run_info: str | None = None
+        self.run_end = RunEnd()
 
     def _qos(self, channel: Channel) -> list:
         text = channel.metadata.get('offered_qos_profiles')
@@ -261,14 +275,57 @@ class _Salvage:
             if connection is None:
                 self.report.skipped_messages += 1
                 return
-            self.writer.write(connection, record.log_time, record.data)
-            topic = self.report.topics[connection.topic]
-            topic.count += 1
-            stamp = record.log_time
-            topic.first_ns = stamp if topic.first_ns is None else min(topic.first_ns, stamp)
-            topic.last_ns = stamp if topic.last_ns is None else max(topic.last_ns, stamp)
+            self.write(connection, record.log_time, record.data)
             if connection.topic == self.contract.topic('run_info').name:
                 self.run_info = self.store.deserialize_cdr(record.data, connection.msgtype).data
+            elif connection.topic == self.contract.topic('diagnostics').name:
+                decoded = diagnostic_array(record.data)
+                if decoded is not None:
+                    self.run_end.status(decoded[1])
+            elif connection.topic == self.contract.topic('odom').name:
+                stamp = header_stamp_ns(record.data)
+                if stamp is not None:
+                    self.run_end.odometry(stamp)
+
+    def write(self, connection: Any, stamp: int, data: bytes) -> None:
+        """Write one message into the new bag and count it."""
+        self.writer.write(connection, stamp, data)
+        topic = self.report.topics[connection.topic]
+        topic.count += 1
+        topic.first_ns = stamp if topic.first_ns is None else min(topic.first_ns, stamp)
+        topic.last_ns = stamp if topic.last_ns is None else max(topic.last_ns, stamp)
+
+    def final_run_info(self, run_info: str) -> str:
+        """Return the run metadata with its final status; write it if it was ``live``."""
+        try:
+            metadata = json.loads(run_info)
+        except json.JSONDecodeError:
+            return run_info
+        if not isinstance(metadata, dict):
+            return run_info
+        if metadata.get('status') == LIVE:
+            sim = (metadata.get('config') or {}).get('sim') or {}
+            try:
+                if sim.get('mode', 'lockstep') == 'lockstep':
+                    steps = int(round(float(sim['duration']) / float(sim['dt']))) + 1
+                    self.run_end.last_step_ns = (steps - 1) * round(float(sim['dt']) * 1e9)
+            except (KeyError, TypeError, ValueError, ZeroDivisionError):
+                pass
+            status, reason = self.run_end.final()
+            metadata.update(status=status, status_reason=reason + '; recovered by '
+                            '`auv-nacfb bag recover` (the recorder did not close the bag)')
+            run_info = json.dumps(metadata, sort_keys=True)
+            topic = self.contract.topic('run_info')
+            connection = next((c for (name, _), c in self.connections.items()
+                               if name == topic.name), None)
+            span = self.report.span_ns()
+            if connection is not None and span is not None:
+                message = self.store.types['std_msgs/msg/String'](data=run_info)
+                self.write(connection, span[1],
+                           bytes(self.store.serialize_cdr(message, 'std_msgs/msg/String')))
+        self.report.run_status = str(metadata.get('status', ''))
+        self.report.run_status_reason = str(metadata.get('status_reason', ''))
+        return run_info
 
 
 def recover_bag(source: str | Path, out: str | Path | None = None) -> RecoveryReport:
@@ -323,6 +380,7 @@ def recover_bag(source: str | Path, out: str | Path | None = None) -> RecoveryRe
         for key, value in ((old or {}).get('custom_data') or {}).items():
             writer.set_custom_data(key, str(value))
         if run_info:
+            run_info = salvage.final_run_info(run_info)
             writer.set_custom_data(RUN_INFO_KEY, run_info)
         report.old_metadata = _describe_old(old, report)
         writer.set_custom_data(RECOVERED_KEY, json.dumps(report.as_dict(), sort_keys=True))
@@ -405,6 +463,9 @@ def format_report(report: RecoveryReport) -> str:
              f'  read {report.bytes_used} of {report.bytes_total} bytes; '
              + ('the file was complete' if report.complete else report.tail),
              f'  old metadata.yaml: {report.old_metadata}']
+    if report.run_status:
+        lines.append(f'  run status {report.run_status}'
+                     + (f': {report.run_status_reason}' if report.run_status_reason else ''))
     span = report.span_ns()
     if span is not None:
         lines.append(f'  time span {span[0] / _NS_PER_S:.3f} s to {span[1] / _NS_PER_S:.3f} s '

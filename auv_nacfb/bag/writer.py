@@ -42,7 +42,12 @@ from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
-from auv_nacfb.bag.cdr import float64_multi_array_layout, odometry_layout, wrench_stamped_layout
+from auv_nacfb.bag.cdr import (
+    DiagnosticStatus,
+    float64_multi_array_layout,
+    odometry_layout,
+    wrench_stamped_layout,
+)
 from auv_nacfb.bag.viewer import ENU_FROM_NED_QUATERNION, VIEWER_TOPICS, _ViewerTopics
 from auv_nacfb.contract import Contract, TopicSpec, load_contract
 from auv_nacfb.core.frames import quaternion_from_pitch_yaw, virtual_target_position
@@ -116,6 +121,23 @@ def offered_qos(spec: TopicSpec) -> list[Qos]:
                 durability=QosDurability[qos['durability'].upper()], deadline=zero,
                 lifespan=zero, liveliness=QosLiveliness.AUTOMATIC,
                 liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)]
+
+
+def diagnostic_array_cdr(store: Typestore, stamp_ns: int,
+                         statuses: Sequence[DiagnosticStatus]) -> bytes:
+    """Serialise a diagnostic_msgs/DiagnosticArray stamped ``stamp_ns`` (frame id '')."""
+    types = store.types
+    sec, nanosec = divmod(stamp_ns, _NS_PER_S)
+    pairs = types['diagnostic_msgs/msg/KeyValue']
+    message = types['diagnostic_msgs/msg/DiagnosticArray'](
+        header=types['std_msgs/msg/Header'](
+            stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=''),
+        status=[types['diagnostic_msgs/msg/DiagnosticStatus'](
+            level=status.level, name=status.name, message=status.message,
+            hardware_id=status.hardware_id,
+            values=[pairs(key=key, value=value) for key, value in status.values.items()])
+            for status in statuses])
+    return bytes(store.serialize_cdr(message, 'diagnostic_msgs/msg/DiagnosticArray'))
 
 
 def stamps_ns(t: np.ndarray) -> np.ndarray:
@@ -278,6 +300,21 @@ class RunBagWriter:
         for key, message in messages.items():
             raw = self._store.serialize_cdr(message, self._specs[key].type)
             self._writer.write(self._connections[key], stamp, raw)
+
+    def write_diagnostics(self, stamp_ns: int, statuses: Sequence[DiagnosticStatus]) -> None:
+        """Write one ``/diagnostics`` message stamped (and logged at) ``stamp_ns``.
+
+        The topic is added at the first call: a bag without statuses has no ``/diagnostics``.
+        """
+        if not self._connections:
+            raise RuntimeError('RunBagWriter.write_diagnostics called outside its `with` block')
+        if 'diagnostics' not in self._connections:
+            spec = self._contract.topic('diagnostics')
+            self._connections['diagnostics'] = self._writer.add_connection(
+                spec.name, spec.type, typestore=self._store,
+                offered_qos_profiles=offered_qos(spec))
+        self._writer.write(self._connections['diagnostics'], stamp_ns,
+                           diagnostic_array_cdr(self._store, stamp_ns, statuses))
 
     def write_rows(self, log: RunLog, start: int = 0, stop: int | None = None) -> None:
         """Write rows ``start`` to ``stop - 1`` of ``log`` (default: up to ``log.n``).
