@@ -21,6 +21,7 @@ import pytest
 import rclpy
 import yaml
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
@@ -38,6 +39,7 @@ from auv_nacfb.config import config_sha256, default_config_files, resolve_config
 from auv_nacfb.contract import load_contract
 from auv_nacfb.launch import clean_fastdds_segments, fastdds_locks_of
 from auv_nacfb.ros.bag_recorder import RECORDER_STATS_KEY, qos_profile
+from auv_nacfb.ros.diagnostics import diagnostic_array
 
 pytestmark = pytest.mark.ros
 
@@ -119,7 +121,7 @@ class Publisher:
         types = {'odom': Odometry, 'wrench_cmd': WrenchStamped, 'wrench_applied': WrenchStamped,
                  'disturbance': WrenchStamped, 'path_error': Float64MultiArray,
                  'desired_path': PathMsg, 'controller_state': Float64MultiArray,
-                 'clock': Clock}
+                 'clock': Clock, 'diagnostics': DiagnosticArray}
         # A deep publisher queue: the test publishes faster than a lockstep graph would.
         self.publishers = {key: self.node.create_publisher(
             msg_type, self.contract.topic(key).name,
@@ -176,8 +178,18 @@ def _array(labels: tuple[str, ...], t: float) -> Float64MultiArray:
     return msg
 
 
-def _publish_steps(pub: Publisher, steps: int) -> None:
-    """One lockstep-like step per k: clock, odom, disturbance, path_error, commands."""
+#: Steps at which the test's 'plant' publishes its status on /diagnostics.
+DIAGNOSTICS_EVERY = 20
+
+
+def _publish_steps(pub: Publisher, steps: int, run_status: str | None = None) -> None:
+    """One lockstep-like step per k: clock, odom, disturbance, path_error, commands.
+
+    And every :data:`DIAGNOSTICS_EVERY` steps a plant_sim status on /diagnostics stamped
+    with the wall clock (as the plant's own clock is) and a controller status stamped with
+    the step (simulated time, ``use_sim_time``); with ``run_status`` a last plant status
+    carrying it, as the plant's before it exits.
+    """
     contract = pub.contract
     desired = PathMsg()
     desired.header.frame_id = contract.topic('desired_path').frame_id
@@ -203,7 +215,17 @@ def _publish_steps(pub: Publisher, steps: int) -> None:
             pub.publishers[key].publish(wrench)
         pub.publishers['path_error'].publish(_array(error_labels, t))
         pub.publishers['controller_state'].publish(_array(TELEMETRY, t))
+        if k % DIAGNOSTICS_EVERY == 0:
+            pub.publishers['diagnostics'].publish(diagnostic_array(
+                time.time_ns(), 'auv_nacfb/plant_sim', 1 if k else 0, f'step {k}',
+                {'timeouts': k // DIAGNOSTICS_EVERY}))
+            pub.publishers['diagnostics'].publish(diagnostic_array(
+                ns, 'auv_nacfb/nacfb_controller', 0, 'active', {'mode': 'active'}))
         time.sleep(0.001)
+    if run_status is not None:
+        pub.publishers['diagnostics'].publish(diagnostic_array(
+            time.time_ns(), 'auv_nacfb/plant_sim', 2, 'stopped: pitch guard',
+            {'timeouts': 9, 'run_status': run_status}))
 
 
 PER_STEP = ('/clock', '/auv/odom', '/auv/disturbance', '/auv/wrench_cmd',
@@ -214,18 +236,22 @@ def test_sigint_closes_a_complete_bag_with_every_message(tmp_path, publisher, re
     """SIGINT: every message in the bag, log times from the stamps, complete metadata.
 
     Without the viewer topics (``bag.viewer:=false``): the bag holds what was received.
+    The plant's last status says run_status ``stopped``: the final metadata says so.
     """
     bag = tmp_path / 'bag'
     recorder = Recorder(bag, tmp_path / 'recorder.log', ('-p', 'bag.viewer:=false'))
     recorders.append(recorder)
     publisher.wait_for_recorder(recorder)
-    _publish_steps(publisher, STEPS)
+    _publish_steps(publisher, STEPS, run_status='stopped')
     publisher.spin(1.0)
     assert recorder.stop(signal.SIGINT) == 0, recorder.output()
     assert 'bag closed' in recorder.output()
+    assert 'run status stopped: plant_sim: stopped: pitch guard' in recorder.output()
 
+    diagnostics = 2 * (STEPS // DIAGNOSTICS_EVERY) + 1
     expected = {topic: STEPS for topic in PER_STEP}
-    expected.update({'/auv/desired_path': 1, '/auv/run_info': 1})
+    expected.update({'/auv/desired_path': 1, '/auv/run_info': 2,
+                     '/diagnostics': diagnostics})
     assert read_with_mcap(bag) == expected
 
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
@@ -243,20 +269,28 @@ def test_sigint_closes_a_complete_bag_with_every_message(tmp_path, publisher, re
         assert qos['durability'] == spec.qos['durability']
         assert qos['reliability'] == spec.qos['reliability']
     stats = json.loads(info['custom_data'][RECORDER_STATS_KEY])
-    assert stats['messages_total'] == sum(expected.values()) - 1  # run_info is not received
+    assert stats['messages_total'] == sum(expected.values()) - 2  # run_info is not received
 
-    # Log times: header stamps, the Clock, data[0] of the arrays; run_info first.
+    # Log times: header stamps, the Clock, data[0] of the arrays; /diagnostics the
+    # simulated-time stamp, else (the plant's wall-clock stamp) the last /clock taken;
+    # run_info first and, final, at the last log time.
     with AnyReader([bag], default_typestore=typestore()) as reader:
         log_times: dict[str, list[int]] = {}
-        run_info = None
+        run_infos = []
         for connection, timestamp, raw in reader.messages():
             log_times.setdefault(connection.topic, []).append(timestamp)
             if connection.topic == '/auv/run_info':
-                run_info = json.loads(reader.deserialize(raw, connection.msgtype).data)
+                run_infos.append(json.loads(reader.deserialize(raw, connection.msgtype).data))
     steps = [k * DT_NS for k in range(STEPS)]
     for topic in PER_STEP:
         assert sorted(log_times[topic]) == steps, topic
-    assert log_times['/auv/run_info'] == [0]
+    assert log_times['/auv/run_info'] == [0, steps[-1]]
+    assert run_infos[0]['status'] == 'live' and 'status_reason' not in run_infos[0]
+    run_info = run_infos[-1]
+    assert run_info['status'] == 'stopped'
+    assert run_info['status_reason'] == 'plant_sim: stopped: pitch guard'
+    assert {k: v for k, v in run_info.items() if not k.startswith('status')} == \
+        {k: v for k, v in run_infos[0].items() if k != 'status'}
 
     # The metadata: the same configuration as the in-process run of the same files.
     config = resolve_config()
@@ -273,6 +307,24 @@ def test_sigint_closes_a_complete_bag_with_every_message(tmp_path, publisher, re
     assert run.log.t[:STEPS].tolist() == pytest.approx([k * 0.01 for k in range(STEPS)])
     assert run.log.state[:STEPS, 0].tolist() == [float(k) for k in range(STEPS)]
     assert run.log.telemetry_labels == TELEMETRY[1:]
+    assert run.metadata == run_info
+    by_node: dict[str, list] = {}
+    for t, status in run.diagnostics:
+        by_node.setdefault(status.name, []).append((t, status))
+    assert [t for t, _ in by_node['auv_nacfb/nacfb_controller']] == steps[::DIAGNOSTICS_EVERY]
+    plant = by_node['auv_nacfb/plant_sim']
+    assert [(s.level, s.values['timeouts']) for _, s in plant] == [
+        (int(k > 0), str(k // DIAGNOSTICS_EVERY)) for k in range(0, STEPS, DIAGNOSTICS_EVERY)
+    ] + [(2, '9')]
+    for (t, _), k in zip(plant[:-1], range(0, STEPS, DIAGNOSTICS_EVERY), strict=True):
+        assert k * DT_NS <= t <= steps[-1]       # a /clock taken after it was published
+    assert plant[-1][0] == steps[-1]
+
+
+def read_run_bag_metadata(bag: Path) -> str:
+    """Return the run metadata of ``metadata.yaml`` custom_data (JSON text)."""
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    return info['custom_data'][RUN_INFO_KEY]
 
 
 def _wait_until_the_file_settles(path: Path, publisher: Publisher, quiet: float = 0.5,
@@ -368,7 +420,8 @@ def test_without_the_other_writers_odom_is_subscribed_after_the_wait(tmp_path, d
     assert 'no publisher matched after bag.wait_for_publishers = 0.5 s on /auv/wrench_cmd, ' \
         in recorder.output()
     assert '/clock; subscribing to /auv/odom anyway' in recorder.output()
-    assert read_with_mcap(bag) == {'/auv/run_info': 1}
+    assert read_with_mcap(bag) == {'/auv/run_info': 2}
+    assert json.loads(read_run_bag_metadata(bag))['status'] == 'interrupted'
 
 
 # --- viewer topics ---------------------------------------------------------------------------
@@ -408,7 +461,8 @@ def test_recorded_bag_holds_the_viewer_topics(tmp_path, publisher, recorders):
     viewer_counts = {'/tf': STEPS // 2, '/tf_static': 1, '/auv/markers': STEPS // 10,
                      '/auv/trail': 2}
     expected = {topic: STEPS for topic in PER_STEP}
-    expected.update({'/auv/desired_path': 1, '/auv/run_info': 1, **viewer_counts})
+    expected.update({'/auv/desired_path': 1, '/auv/run_info': 2,
+                     '/diagnostics': 2 * (STEPS // DIAGNOSTICS_EVERY), **viewer_counts})
     assert read_with_mcap(bag) == expected
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
@@ -420,7 +474,7 @@ def test_recorded_bag_holds_the_viewer_topics(tmp_path, publisher, recorders):
         assert meta['offered_qos_profiles'][0]['durability'] == spec.qos['durability']
     stats = json.loads(info['custom_data'][RECORDER_STATS_KEY])
     assert stats['viewer_messages'] == viewer_counts
-    assert stats['messages_total'] == sum(expected.values()) - 1 - sum(viewer_counts.values())
+    assert stats['messages_total'] == sum(expected.values()) - 2 - sum(viewer_counts.values())
     assert 'viewer topics /tf_static 1, /tf 30, /auv/markers 6, /auv/trail 2' \
         in recorder.output()
 
@@ -453,6 +507,9 @@ def test_recorded_bag_holds_the_viewer_topics(tmp_path, publisher, recorders):
 
     run = read_run_bag(bag)      # the reader ignores the viewer topics
     assert run.log.n == STEPS
+    # no run_status, and 60 steps are not the default 200 s: stopped before the run ended
+    assert run.metadata['status'] == 'interrupted'
+    assert run.metadata['status_reason'].startswith('the recording stopped at t = 0.590 s')
     assert run.log.state[:STEPS, 0].tolist() == [float(k) for k in range(STEPS)]
     assert set(run.topic_counts) >= set(VIEWER)
 

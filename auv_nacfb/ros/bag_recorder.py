@@ -13,7 +13,12 @@ writer of :mod:`auv_nacfb.bag.writer` (a killed recorder loses at most the open 
 * Log time of a message: its header stamp (Odometry, WrenchStamped, Path), the clock of
   ``/clock``, ``data[0]`` for a ``Float64MultiArray`` whose first label is ``t`` (the step
   stamp, exactly what :mod:`auv_nacfb.bag.reader` matches rows on), else the last
-  ``/clock`` time seen, else the receive time (system clock). Read from the serialized
+  ``/clock`` time seen, else 0 in lockstep (before step 0), else the receive time (system
+  clock). ``/diagnostics`` is stamped by each node's own clock: simulated time for the
+  nodes with ``use_sim_time``, the system clock for the plant, which owns time; in
+  lockstep a system-clock stamp (:data:`WALL_CLOCK_NS`) is replaced by the last
+  ``/clock`` the recorder took, which may lead the status by the recorder's batching lag
+  (a few tenths of a second of simulated time at lockstep speed). Read from the serialized
   bytes by :func:`~auv_nacfb.bag.cdr.header_stamp_ns` and
   :func:`~auv_nacfb.bag.cdr.array_t_ns`.
 * Run metadata: at start-up the node builds the run's :class:`~auv_nacfb.core.scenario.
@@ -27,10 +32,20 @@ writer of :mod:`auv_nacfb.bag.writer` (a killed recorder loses at most the open 
   the bag is closed (MCAP summary, ``metadata.yaml``) and the node exits 0. The closing
   log line and custom_data ``auv_nacfb.recorder`` give the message counts and the cost
   (callback time, CPU time).
+* Run status: ``live`` in the metadata written at the start. When the bag is closed the
+  metadata is written again, as a second ``/auv/run_info`` message (at the last log time)
+  and in custom_data, with the final ``status`` and a one-line ``status_reason``
+  (:class:`~auv_nacfb.bag.diagnostics.RunEnd`): the ``run_status`` the plant reported on
+  ``/diagnostics`` before it exited (finished, interrupted, stopped, gave_up), else
+  ``finished`` if the lockstep odometry reached the last step, else ``interrupted``
+  (docs/bags.md). Each ``/diagnostics`` message is parsed from its bytes
+  (:func:`~auv_nacfb.bag.cdr.diagnostic_array`).
 
 * Start-up: ``/auv/odom`` is subscribed last, once every other volatile topic expected in
   the run has a matched writer (plus 0.5 s for the writers' side of the matching), at
-  most ``bag.wait_for_publishers`` s. A plant_sim that waits for the recorder among its
+  most ``bag.wait_for_publishers`` s. ``/diagnostics`` is not waited for: every node
+  publishes it (one matched writer says nothing about the others), about once a second,
+  and a driver may have none. A plant_sim that waits for the recorder among its
   odom subscribers (``sim.wait_for_odom_subscribers``) then starts step 0 only when no
   message of the run can be lost to discovery.
 
@@ -83,7 +98,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
-from auv_nacfb.bag.cdr import array_t_ns, header_stamp_ns
+from auv_nacfb.bag.cdr import array_t_ns, diagnostic_array, header_stamp_ns
+from auv_nacfb.bag.diagnostics import RunEnd
 from auv_nacfb.bag.viewer import VIEWER_TOPICS, LiveViewerTopics
 from auv_nacfb.bag.writer import (
     DEFAULT_CHUNK_SIZE,
@@ -120,6 +136,8 @@ DRAIN_BATCH = 256
 DRAIN_IDLE = 0.2
 DRAIN_MAX = 5.0
 RECORDER_STATS_KEY = 'auv_nacfb.recorder'
+#: A stamp from here on (1973) is system-clock time, not the simulated time of a run.
+WALL_CLOCK_NS = 10**17
 #: Parameters that are the recorder's own or rclpy's, not the run configuration.
 OWN_PARAMETER_PREFIXES = ('bag.', 'qos_overrides.')
 
@@ -140,6 +158,8 @@ message_class = conv.message_class
 def _stamp_kind(spec: TopicSpec, store: Any) -> str:
     if spec.type == 'rosgraph_msgs/msg/Clock':
         return 'clock'
+    if spec.type == 'diagnostic_msgs/msg/DiagnosticArray':
+        return 'diagnostics'
     fields = store.fielddefs[spec.type][1]
     if fields and fields[0][0] == 'header' and fields[0][1][1] == 'std_msgs/msg/Header':
         return 'header'
@@ -180,6 +200,7 @@ class BagRecorder(Node):
         if not isinstance(self.viewer, bool):
             raise RecorderError(f'bag.viewer = {self.viewer!r}: true or false')
         self.metadata = self._run_metadata()
+        self.run_end = RunEnd(self._last_step_ns())
         self._run_info = metadata_json(self.metadata)
         self._store = typestore()
 
@@ -189,6 +210,7 @@ class BagRecorder(Node):
         self._closed = False
         self._last_clock: int | None = None
         self._run_info_written = False
+        self._last_run_info_ns: int | None = None
         self.counts: dict[str, int] = {}
         self.viewer_counts: dict[str, int] = {}
         self._viewer_ns = 0
@@ -250,7 +272,7 @@ class BagRecorder(Node):
         ``sim.mode: realtime`` and /auv/disturbance when ``disturbance.enabled`` is false.
         """
         config = self.metadata['config']
-        skip = {self._odom}
+        skip = {self._odom, self._contract.topic('diagnostics').name}
         if config.get('sim', {}).get('mode', 'lockstep') == 'realtime':
             skip.add(self._contract.topic('clock').name)
         if not config.get('disturbance', {}).get('enabled', True):
@@ -328,6 +350,13 @@ class BagRecorder(Node):
                                 'bag_path': str(self.bag_path)}
         return metadata
 
+    def _last_step_ns(self) -> int | None:
+        """Stamp of the last step's odometry in lockstep (None in realtime: wall stamps)."""
+        sim = self._scenario.sim
+        if self.metadata['config'].get('sim', {}).get('mode', 'lockstep') == 'realtime':
+            return None
+        return (sim.n_steps - 1) * round(sim.dt * 1e9)
+
     # recording
     def _log_time(self, kind: str, raw: bytes) -> int:
         stamp = None
@@ -337,8 +366,16 @@ class BagRecorder(Node):
                 self._last_clock = stamp
         elif kind == 'array_t':
             stamp = array_t_ns(raw)
+        elif kind == 'diagnostics':
+            stamp = header_stamp_ns(raw)
+            if stamp is not None and stamp >= WALL_CLOCK_NS \
+                    and self.run_end.last_step_ns is not None:
+                stamp = None     # the plant's own (system) clock in a lockstep run
         if stamp is None:
-            stamp = self._last_clock if self._last_clock is not None else self._receive_time()
+            if self._last_clock is not None:
+                stamp = self._last_clock
+            else:   # before the first /clock a lockstep run is at t = 0
+                stamp = self._receive_time() if self.run_end.last_step_ns is None else 0
         return stamp
 
     def _subscribe(self, spec: TopicSpec, connection: Any, kind: str) -> Any:
@@ -352,7 +389,7 @@ class BagRecorder(Node):
         counts = self.counts
         topic = spec.name
         holder: list[Any] = []
-        viewer = self._viewer_hook(spec)
+        viewer = self._hook(spec)
 
         def record(raw: bytes) -> None:
             if self._closed:
@@ -386,6 +423,25 @@ class BagRecorder(Node):
         holder.append(subscription)
         return subscription
 
+    def _hook(self, spec: TopicSpec) -> Callable[[int, bytes], None] | None:
+        """Return what to do after writing a message of ``spec`` (run end, viewer topics)."""
+        run_end = self.run_end
+        if spec.key == 'diagnostics':
+            def statuses(_stamp: int, raw: bytes) -> None:
+                decoded = diagnostic_array(raw)
+                if decoded is not None:
+                    run_end.status(decoded[1])
+            return statuses
+        viewer = self._viewer_hook(spec)
+        if spec.key != 'odom':
+            return viewer
+
+        def odometry(stamp: int, raw: bytes) -> None:
+            run_end.odometry(stamp)
+            if viewer is not None:
+                viewer(stamp, raw)
+        return odometry
+
     def _viewer_hook(self, spec: TopicSpec) -> Callable[[int, bytes], None] | None:
         """Return what to do after writing a message of ``spec`` (odometry, path error)."""
         topics = self._viewer_topics
@@ -410,10 +466,22 @@ class BagRecorder(Node):
             self.viewer_counts[self._contract.topic(key).name] += 1
 
     def _write_run_info(self, stamp: int) -> None:
+        self._last_run_info_ns = stamp
         raw = self._store.serialize_cdr(self._store.types['std_msgs/msg/String'](
             data=self._run_info), 'std_msgs/msg/String')
         self._writer.write(self._run_info_connection, stamp, bytes(raw))
         self._run_info_written = True
+
+    def _write_final_run_info(self) -> None:
+        """Write the metadata again with the run's final status (module docstring)."""
+        status, reason = self.run_end.final()
+        self.metadata.update(status=status, status_reason=reason)
+        self._run_info = metadata_json(self.metadata)
+        self._writer.set_custom_data(RUN_INFO_KEY, self._run_info)
+        latest = max(t for t in (self._last_run_info_ns, self._last_clock,
+                                  self.run_end.last_odom_ns) if t is not None)
+        self._write_run_info(latest)
+        self.get_logger().info(f'run status {status}: {reason}')
 
     def total(self) -> int:
         """Messages recorded so far (run_info not counted)."""
@@ -441,6 +509,7 @@ class BagRecorder(Node):
         if not self._run_info_written:
             self._write_run_info(self._last_clock if self._last_clock is not None
                                  else self._receive_time())
+        self._write_final_run_info()
         stats = self.statistics()
         self._writer.set_custom_data(RECORDER_STATS_KEY, json.dumps(stats, sort_keys=True))
         self._writer.close()
