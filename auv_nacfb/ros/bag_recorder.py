@@ -17,8 +17,9 @@ writer of :mod:`auv_nacfb.bag.writer` (a killed recorder loses at most the open 
   clock). ``/diagnostics`` is stamped by each node's own clock: simulated time for the
   nodes with ``use_sim_time``, the system clock for the plant, which owns time; in
   lockstep a system-clock stamp (:data:`WALL_CLOCK_NS`) is replaced by the last
-  ``/clock`` the recorder took, which may lead the status by the recorder's batching lag
-  (a few tenths of a second of simulated time at lockstep speed). Read from the serialized
+  ``/clock`` the recorder took, which may differ from the status's time by the recorder's
+  batching lag (topics are taken in turns; a few tenths of a second of simulated time at
+  lockstep speed). Read from the serialized
   bytes by :func:`~auv_nacfb.bag.cdr.header_stamp_ns` and
   :func:`~auv_nacfb.bag.cdr.array_t_ns`.
 * Run metadata: at start-up the node builds the run's :class:`~auv_nacfb.core.scenario.
