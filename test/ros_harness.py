@@ -7,6 +7,14 @@ processes it starts and for its own probe node. :meth:`RosHarness.close` always 
 processes (SIGINT, 5 s grace, then SIGKILL, by PID only) and removes the ``/dev/shm`` Fast
 DDS files that appeared during the test and that no live process still maps or holds open.
 Started processes also get SIGKILL from the kernel if the test process dies first.
+
+Start gate: a plant started with ``sim.wait_for_odom_subscribers`` counting
+:data:`START_GATE` more subscriptions than the graph has starts step 0 only after
+:meth:`RosHarness.open_gate`, which waits until every probe subscription named has matched
+its publishers *on the probe's side*. The plant's own count is its writer's side of the
+matching; a probe subscription created before the plant's publisher appeared can still be
+unmatched on its side then, and drops what the plant publishes meanwhile (a fresh-clone
+run lost odometry 0-3 that way).
 """
 
 from __future__ import annotations
@@ -41,6 +49,9 @@ PROBE_DEPTH = 100_000    # history of the probe's subscriptions (see collect)
 SHM_PATTERNS = ('fastdds_*', 'sem.fastdds_*')
 DOMAIN_LOCKS = Path('/tmp/auv_nacfb_ros_domains')
 _PR_SET_PDEATHSIG = 1
+#: The /auv/odom subscriptions :meth:`RosHarness.open_gate` adds (count them in the plant's
+#: ``sim.wait_for_odom_subscribers``).
+START_GATE = 1
 _domains = itertools.count()
 _session_shm: set[Path] | None = None      # Fast DDS files before the first harness
 
@@ -165,6 +176,7 @@ class RosHarness:
         for name in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
             setenv(name, self.env[name])
         self.processes: list[NodeProcess] = []
+        self.gate: Any = None
         self.context = Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)
         self.node = rclpy.create_node('test_probe', context=self.context)
@@ -257,6 +269,23 @@ class RosHarness:
         counter = getattr(endpoint, 'get_subscription_count', None) or endpoint.get_publisher_count
         self.spin_until(lambda: counter() >= count, timeout,
                         f'{count} match(es) on {endpoint.topic_name}')
+
+    def open_gate(self, *received: Received, publishers: int = 1,
+                  timeout: float = 20.0) -> None:
+        """Let a gated plant start: once each of ``received`` has matched, subscribe the gate.
+
+        Waits until every probe subscription in ``received`` has ``publishers`` matched
+        publishers on its own side, then adds :data:`START_GATE` subscription to
+        /auv/odom (messages dropped), the last one the plant waits for (module docstring).
+        Once the plant's count includes it, the probe's subscriptions are matched on both
+        sides: nothing the plant (or the nodes answering it) publishes is lost to them.
+        """
+        for endpoint in received:
+            self.wait_matched(endpoint, publishers, timeout)
+        spec = conv.topic('odom')
+        self.gate = self.node.create_subscription(
+            conv.message_class(spec.type), spec.name, lambda _msg: None,
+            conv.qos_profile(spec.qos))
 
     def wait_exit(self, process: NodeProcess, timeout: float) -> int:
         """Spin the probe node until ``process`` exits; return its exit code."""

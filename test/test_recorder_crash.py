@@ -6,6 +6,7 @@ import signal
 
 import numpy as np
 import pytest
+from ros_harness import START_GATE
 
 from auv_nacfb.bag.reader import read_run_bag
 from auv_nacfb.bag.recover import recover_bag
@@ -24,7 +25,9 @@ def test_recover_after_sigkill_holds_all_but_the_last_second(ros, tmp_path):
     recorder = ros.start('bag_recorder', [f'bag.path:={bag}', 'use_sim_time:=true'])
     for executable in ('path_guidance', 'nacfb_controller', 'disturbance_generator'):
         ros.start(executable)
-    plant = ros.start('plant_sim', ['sim.wait_for_odom_subscribers:=5'])
+    # guidance, controller, disturbance, recorder, probe, and the probe's start gate
+    plant = ros.start('plant_sim', [f'sim.wait_for_odom_subscribers:={5 + START_GATE}'])
+    ros.open_gate(odoms, timeout=30.0)
     ros.spin_until(lambda: len(odoms) >= 1500, 60.0, '15 s of simulated time')
     recorder.popen.send_signal(signal.SIGKILL)
     recorder.popen.wait(10.0)

@@ -17,6 +17,7 @@ from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from ros_harness import (
+    START_GATE,
     overrides_of,
     remove_orphaned_shm,
     shm_files,
@@ -207,14 +208,20 @@ def test_controller_answers_an_odometry_and_path_error_pair_with_the_core_wrench
 
 
 def _plant_with_probe_peers(ros, ros_params):
-    """Start plant_sim with the probe as its controller and disturbance generator."""
+    """Start plant_sim with the probe as its controller and disturbance generator.
+
+    The plant starts once the probe's subscriptions have matched it on their side too (the
+    start gate): the counts of odometry below include the first one.
+    """
     odoms, applied = ros.collect('odom'), ros.collect('wrench_applied')
     clocks = ros.collect('clock')
     ros.collect('path_error')                      # the plant waits for a complete graph
     cmd, dist = ros.publisher('wrench_cmd'), ros.publisher('disturbance')
     ros.publisher('path_error')
-    plant = ros.start('plant_sim', [*ros_params, 'sim.wait_for_odom_subscribers:=1'])
-    for endpoint in (cmd, dist, applied, clocks):
+    plant = ros.start('plant_sim', [*ros_params,
+                                    f'sim.wait_for_odom_subscribers:={1 + START_GATE}'])
+    ros.open_gate(odoms, applied, clocks, timeout=START_TIMEOUT)
+    for endpoint in (cmd, dist):
         ros.wait_matched(endpoint, timeout=START_TIMEOUT)
     ros.spin_until(lambda: odoms, START_TIMEOUT, 'odom 0')
     return plant, odoms, applied, clocks, cmd, dist
@@ -385,11 +392,13 @@ def test_controller_accepts_valid_gains_at_runtime_and_refuses_invalid_ones(ros)
 # --- (e) the closed loop over DDS equals the batch run ------------------------------------------
 
 def _run_graph(ros, ros_params, node_params=(), odom_subscribers=4):
+    """Run the four nodes to the end; the probe collects every odometry (the start gate)."""
     odoms = ros.collect('odom')
     for executable in ('path_guidance', 'nacfb_controller', 'disturbance_generator'):
         ros.start(executable, [*ros_params, *node_params])
-    plant = ros.start('plant_sim', [*ros_params,
-                                    f'sim.wait_for_odom_subscribers:={odom_subscribers}'])
+    plant = ros.start('plant_sim', [
+        *ros_params, f'sim.wait_for_odom_subscribers:={odom_subscribers + START_GATE}'])
+    ros.open_gate(odoms, timeout=START_TIMEOUT)
     code = ros.wait_exit(plant, 120.0)
     assert code == 0, plant.output()
     return plant, odoms
