@@ -36,6 +36,7 @@ from auv_nacfb.launch.fastdds_shm import clean_fastdds_segments
 from auv_nacfb.launch.supervisor import (
     EXIT_NODE_FAILED,
     EXIT_OK,
+    EXIT_SIGHUP,
     EXIT_SIGINT,
     EXIT_SIGTERM,
     EXIT_USAGE,
@@ -96,6 +97,11 @@ def test_the_demo_launch_file_parses_into_the_five_nodes():
         assert node.package == 'auv_nacfb' and node.executable == node.name
         assert [p[1] for p in node.params if p[0] == 'file'] == files
         assert ('value', 'controller.type', 'nacfb') in node.params
+    profile = SHARE / 'config' / 'fastdds_loopback_only.xml'
+    assert profile.is_file()
+    for node in description.nodes:    # every node runs with the loopback-only profile
+        assert node.env == (('FASTDDS_DEFAULT_PROFILES_FILE', str(profile)),
+                            ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SYSTEM_DEFAULT'))
     recorder = description.nodes[0]
     assert ('value', 'bag.path', 'runs/graph/bag') in recorder.params
     assert recorder.ros_arguments()[:3] == ['--ros-args', '-r', '__node:=bag_recorder']
@@ -114,8 +120,10 @@ def test_dry_run_prints_each_node_command(capsys):
     assert cli.main(['launch', str(DEMO), '--dry-run', 'controller_type:=backstepping']) == 0
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 5
-    assert lines[4].startswith(f'{sys.prefix}/bin/plant_sim --ros-args -r __node:=plant_sim '
-                               f'--params-file {SHARE}/config/vehicle.yaml')
+    env = (f'FASTDDS_DEFAULT_PROFILES_FILE={SHARE}/config/fastdds_loopback_only.xml '
+           'ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT ')
+    assert lines[4].startswith(f'{env}{sys.prefix}/bin/plant_sim --ros-args -r '
+                               f'__node:=plant_sim --params-file {SHARE}/config/vehicle.yaml')
     assert '-p controller.type:=backstepping' in lines[3]
 
 
@@ -174,6 +182,23 @@ def test_every_supported_key_parses_into_the_expected_node_spec():
         '--log-level', 'debug']
 
 
+def test_set_env_applies_to_the_nodes_after_it_and_the_last_value_wins():
+    """set_env entries run in file order, as in ros2 launch; substitutions are resolved."""
+    description = parse_launch_text(
+        'launch:\n- arg: {name: level, default: debug}\n'
+        '- node: {pkg: auv_nacfb, exec: before}\n'
+        '- set_env: {name: LOG, value: $(var level)}\n'
+        '- set_env: {name: PROFILE, value: $(find-pkg-share auv_nacfb)/config/x.xml}\n'
+        '- node: {pkg: auv_nacfb, exec: middle}\n'
+        '- set_env: {name: LOG, value: info}\n'
+        '- node: {pkg: auv_nacfb, exec: after}\n', 'env.launch.yaml')
+    assert [node.env for node in description.nodes] == [
+        (), (('LOG', 'debug'), ('PROFILE', f'{SHARE}/config/x.xml')),
+        (('PROFILE', f'{SHARE}/config/x.xml'), ('LOG', 'info'))]
+    assert description.nodes[2].shell_line('/bin/after') == \
+        f'PROFILE={SHARE}/config/x.xml LOG=info /bin/after --ros-args -r __node:=after'
+
+
 @pytest.mark.parametrize('value, text', [
     (True, 'true'), (3, '3'), (0.1, '0.1'), (1e-05, '1e-05'), (float('inf'), '.inf'),
     ('a b', 'a b'), ([1.0, 2.0], '[1.0, 2.0]'), (['a', 'b'], '["a", "b"]')])
@@ -193,7 +218,11 @@ UNSUPPORTED = [
     ('launch:\n- group: {launch: []}\n', "unsupported entry kind 'group'"),
     ('launch:\n- executable: {cmd: ls}\n', "unsupported entry kind 'executable'"),
     ('launch:\n- let: {name: a, value: b}\n', "unsupported entry kind 'let'"),
-    ('launch:\n- set_env: {name: A, value: b}\n', "unsupported entry kind 'set_env'"),
+    ('launch:\n- unset_env: {name: A}\n', "unsupported entry kind 'unset_env'"),
+    ('launch:\n- set_env: {name: A}\n', "entry 1 (set_env): missing required key 'value'"),
+    ('launch:\n- set_env: {name: 1A, value: b}\n', "key 'name': '1A' is not an environment "
+     'variable name'),
+    ('launch:\n- set_env: {name: A, value: b, scope: x}\n', "unsupported key 'scope'"),
     (_node('respawn: true\n'), "entry 1 (node): unsupported key 'respawn'"),
     (_node('if: $(var x)\n'), "unsupported key 'if'"),
     (_node('env: [{name: A, value: b}]\n'), "unsupported key 'env'"),
@@ -281,6 +310,23 @@ def test_only_unlocked_segments_of_the_given_locks_are_removed(tmp_path):
         'fastdds_live', 'fastdds_live_el', 'fastdds_other', 'fastdds_other_el']
 
 
+def test_with_missing_lock_is_dead_a_lockless_unused_segment_is_removed_too(tmp_path):
+    """A port segment whose listener removed its lock goes, unless someone still maps it."""
+    for name in ('fastdds_port1', 'sem.fastdds_port1_mutex', 'fastdds_port2', 'fastdds_port3',
+                 'fastdds_port3_el'):
+        (tmp_path / name).write_bytes(b'')
+    held = (tmp_path / 'fastdds_port2').open('rb')   # a live process still uses port 2
+    try:
+        names = {'fastdds_port1_el', 'fastdds_port2_el', 'fastdds_port3_el'}
+        assert clean_fastdds_segments({'fastdds_port1_el'}, tmp_path) == []
+        removed = clean_fastdds_segments(names, tmp_path, missing_lock_is_dead=True)
+    finally:
+        held.close()
+    assert sorted(removed) == ['fastdds_port1', 'fastdds_port3', 'fastdds_port3_el',
+                               'sem.fastdds_port1_mutex']
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['fastdds_port2']
+
+
 # --- supervision with stand-in nodes ----------------------------------------------------------
 
 STAND_IN = """\
@@ -299,6 +345,8 @@ for s in (signal.SIGINT, signal.SIGTERM):
     signal.signal(s, on_signal)
 with open(f'{name}.argv', 'w') as f:
     json.dump(sys.argv, f)
+with open(f'{name}.env', 'w') as f:
+    json.dump(dict(os.environ), f)
 with open(f'{name}.pid', 'w') as f:
     f.write(str(os.getpid()))
 print(f'{name} ready', flush=True)
@@ -319,7 +367,8 @@ LAUNCHER = ('import sys; from auv_nacfb.launch import main; '
 class Launch:
     """A launcher subprocess over stand-in nodes in ``directory``."""
 
-    def __init__(self, directory: Path, nodes: list[tuple[str, str, str]]) -> None:
+    def __init__(self, directory: Path, nodes: list[tuple[str, str, str]],
+                 header: str = '') -> None:
         self.dir = directory
         bin_dir = directory / 'bin'
         bin_dir.mkdir()
@@ -329,7 +378,7 @@ class Launch:
             script.chmod(0o755)
         entries = ''.join(f'- node: {{pkg: auv_nacfb, exec: {kind}, name: {name}{extra}}}\n'
                           for name, kind, extra in nodes)
-        (directory / 'test.launch.yaml').write_text('launch:\n' + entries)
+        (directory / 'test.launch.yaml').write_text('launch:\n' + header + entries)
         self.names = [name for name, _, _ in nodes]
         self.process = subprocess.Popen(
             [sys.executable, '-c', LAUNCHER, str(bin_dir), 'test.launch.yaml'], cwd=directory,
@@ -385,8 +434,8 @@ def launch(tmp_path) -> Iterator:
     """Start launcher subprocesses; kill whatever is left, by PID, afterwards."""
     started: list[Launch] = []
 
-    def start(nodes: list[tuple[str, str, str]]) -> Launch:
-        started.append(Launch(tmp_path, nodes))
+    def start(nodes: list[tuple[str, str, str]], header: str = '') -> Launch:
+        started.append(Launch(tmp_path, nodes, header))
         return started[-1]
 
     try:
@@ -397,9 +446,10 @@ def launch(tmp_path) -> Iterator:
 
 
 @pytest.mark.parametrize('sig, code', [(signal.SIGINT, EXIT_SIGINT),
-                                       (signal.SIGTERM, EXIT_SIGTERM)])
+                                       (signal.SIGTERM, EXIT_SIGTERM),
+                                       (signal.SIGHUP, EXIT_SIGHUP)])
 def test_a_signal_stops_every_node_in_reverse_order_and_exits_128_plus_it(launch, sig, code):
-    """SIGINT/SIGTERM to the launcher: every node gets SIGINT, last first; 130/143."""
+    """SIGINT/SIGTERM/SIGHUP to the launcher: every node gets SIGINT, last first; 130/143/129."""
     run = launch([('first', 'sleeper', ''), ('second', 'sleeper', ''),
                   ('third', 'sleeper', '')])
     pids = run.pids()
@@ -459,3 +509,29 @@ def test_a_node_ignoring_sigint_gets_sigterm_then_sigkill_and_the_exit_is_1(laun
     assert 'stuck did not stop 0.3 s after SIGTERM: SIGKILL' in run.output
     assert 'not every node stopped cleanly: slow: ignored SIGINT, stopped by SIGTERM (exit ' \
         'code 0); stuck: ignored SIGINT and SIGTERM, killed by SIGKILL' in run.output
+
+
+def test_when_the_launcher_is_sigkilled_every_node_gets_sigterm_and_exits(launch):
+    """The kernel sends each node SIGTERM when the launcher dies (PR_SET_PDEATHSIG)."""
+    run = launch([('first', 'sleeper', ''), ('second', 'sleeper', ''),
+                  ('third', 'sleeper', '')])
+    pids = run.pids()
+    time.sleep(0.5)          # let the launcher start its supervision loop with every node
+    run.process.kill()
+    run.wait()
+    deadline = time.monotonic() + 2.0
+    while any(_alive(pid) for pid in pids.values()) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert not [name for name, pid in pids.items() if _alive(pid)]
+    assert sorted(run.events()) == ['first SIGTERM', 'second SIGTERM', 'third SIGTERM']
+
+
+def test_set_env_variables_reach_the_nodes_after_it(launch):
+    """A set_env entry reaches the environment of a node declared after it."""
+    run = launch([('first', 'sleeper', '')], header='- set_env: {name: AUV_X, value: one}\n')
+    pids = run.pids()
+    run.process.send_signal(signal.SIGINT)
+    assert run.wait() == EXIT_SIGINT, run.output
+    assert not any(_alive(pid) for pid in pids.values())
+    assert json.loads((run.dir / 'first.env').read_text())['AUV_X'] == 'one'
+    assert 'starting first: AUV_X=one ' in run.output

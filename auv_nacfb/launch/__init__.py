@@ -8,14 +8,15 @@ file runs unchanged with ``ros2 launch auv_nacfb <file>`` on a full ROS 2 instal
 One module per job (each docstring has the details):
 
 :mod:`auv_nacfb.launch.description`
-    The supported subset (``arg`` and ``node`` entries, ``$(var NAME)`` and
+    The supported subset (``arg``, ``set_env`` and ``node`` entries, ``$(var NAME)`` and
     ``$(find-pkg-share PKG)``), its parser and the nodes' command lines. Anything else
     is an error naming the file, the entry and the key: exit code 2.
 :mod:`auv_nacfb.launch.supervisor`
     Nodes start in file order and stop in reverse file order, one at a time (SIGINT,
     SIGTERM, SIGKILL). Exit code 0 when the ``on_exit: shutdown`` node ended the
     scenario and every node stopped cleanly, 1 on a node's death or an unclean stop,
-    2 on a usage or launch file error, 130/143 when the launcher got SIGINT/SIGTERM.
+    2 on a usage or launch file error, 130/143/129 when the launcher got SIGINT/SIGTERM/
+    SIGHUP. The kernel sends each node SIGTERM if the launcher dies (``PR_SET_PDEATHSIG``).
 :mod:`auv_nacfb.launch.fastdds_shm`
     The Fast DDS shared-memory files a node killed by a signal left in ``/dev/shm``,
     removed once no process holds their lock.
@@ -42,6 +43,7 @@ from auv_nacfb.launch.fastdds_shm import clean_fastdds_segments, fastdds_locks_o
 from auv_nacfb.launch.supervisor import (
     EXIT_NODE_FAILED,
     EXIT_OK,
+    EXIT_SIGHUP,
     EXIT_SIGINT,
     EXIT_SIGTERM,
     EXIT_USAGE,
@@ -50,8 +52,8 @@ from auv_nacfb.launch.supervisor import (
 )
 
 __all__ = [
-    'EXIT_NODE_FAILED', 'EXIT_OK', 'EXIT_SIGINT', 'EXIT_SIGTERM', 'EXIT_USAGE', 'ArgSpec',
-    'LaunchDescription', 'LaunchError', 'NodeSpec', 'Supervisor', 'add_arguments',
+    'EXIT_NODE_FAILED', 'EXIT_OK', 'EXIT_SIGHUP', 'EXIT_SIGINT', 'EXIT_SIGTERM', 'EXIT_USAGE',
+    'ArgSpec', 'LaunchDescription', 'LaunchError', 'NodeSpec', 'Supervisor', 'add_arguments',
     'clean_fastdds_segments', 'describe_exit', 'fastdds_locks_of', 'format_parameter',
     'main', 'parse_launch_file', 'parse_launch_text', 'parse_overrides',
     'resolve_executable', 'run',

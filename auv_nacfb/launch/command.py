@@ -1,7 +1,8 @@
 """The ``auv-nacfb launch`` command: ``FILE [name:=value ...]``.
 
 ``--show-args`` lists the launch arguments of the file, ``--dry-run`` prints the command
-line of every node; otherwise the nodes run under the
+line of every node (after the ``NAME=VALUE`` of its ``set_env`` variables, as a shell
+line); otherwise the nodes run under the
 :class:`~auv_nacfb.launch.supervisor.Supervisor`. A usage or launch file error is one line
 ``auv-nacfb launch: error: ...`` on stderr and exit code 2.
 """
@@ -9,7 +10,6 @@ line of every node; otherwise the nodes run under the
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -59,8 +59,7 @@ def run(args: argparse.Namespace, exec_dirs: Sequence[str | Path] = (),
         description = parse_launch_file(args.file, parse_overrides(items))
         if dry_run:
             for node in description.nodes:
-                out.write(shlex.join(node.command(resolve_executable(node, exec_dirs)))
-                          + '\n')
+                out.write(node.shell_line(resolve_executable(node, exec_dirs)) + '\n')
             return EXIT_OK
         supervisor = Supervisor(description, exec_dirs, out)
     except LaunchError as exc:

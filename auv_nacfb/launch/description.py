@@ -13,6 +13,10 @@ with exactly one key:
 ``arg``: ``name`` (required), ``default``, ``description``, ``choice`` (a list of
     ``{value: ...}``, as launch's DeclareLaunchArgument). An arg without ``default`` must
     be given on the command line as ``name:=value``.
+``set_env``: ``name``, ``value`` (both required; launch's SetEnvironmentVariable). The
+    variable is set in the environment of every node declared after it in the file (as
+    ``ros2 launch`` does: actions run in file order); a later ``set_env`` of the same name
+    wins. The launcher's own environment is not changed.
 ``node``: ``pkg``, ``exec`` (required); ``name``, ``namespace``, ``output``
     (``screen`` or ``both``: output is always streamed, prefixed ``[name]``; no log
     files), ``param`` (a list of ``{from: FILE}`` -> ``--params-file FILE`` and
@@ -26,14 +30,15 @@ Substitutions, in any string value: ``$(var NAME)`` (a declared arg) and
 directory, see :func:`auv_nacfb.config.find_share_file`; another package through the
 ament index). Nested substitutions are not supported.
 
-Anything else (``include``, ``group``, ``executable``, ``let``, ``set_env``, ``if``/
+Anything else (``include``, ``group``, ``executable``, ``let``, ``unset_env``, ``if``/
 ``unless``, other node keys, other substitutions) is an error naming the file, the entry
 and the key: exit code 2.
 
 Executables: ``pkg: auv_nacfb, exec: X`` is ``<sys.prefix>/lib/auv_nacfb/X`` if present,
 else the console script ``<sys.prefix>/bin/X`` (:func:`resolve_executable`). A node runs
 as ``X [args] --ros-args -r __node:=NAME [-r __ns:=NS] [--params-file F | -p N:=V ...]
-[-r A:=B ...] [ros_args]`` (:meth:`NodeSpec.command`).
+[-r A:=B ...] [ros_args]`` (:meth:`NodeSpec.command`), with the ``set_env`` variables
+before it in ``NodeSpec.env``.
 """
 
 from __future__ import annotations
@@ -54,8 +59,9 @@ PACKAGE_NAME = 'auv_nacfb'
 DEFAULT_SIGTERM_TIMEOUT = 5.0  # s, as launch's ExecuteProcess
 DEFAULT_SIGKILL_TIMEOUT = 5.0  # s
 
-ENTRY_KINDS = ('arg', 'node')
+ENTRY_KINDS = ('arg', 'set_env', 'node')
 ARG_KEYS = ('name', 'default', 'description', 'choice')
+SET_ENV_KEYS = ('name', 'value')
 NODE_KEYS = ('pkg', 'exec', 'name', 'namespace', 'output', 'param', 'remap', 'args',
              'ros_args', 'on_exit', 'sigterm_timeout', 'sigkill_timeout')
 OUTPUT_VALUES = ('screen', 'both')
@@ -84,7 +90,9 @@ class NodeSpec:
     """One ``node`` entry, substitutions resolved.
 
     ``params`` holds ``('file', path)`` and ``('value', name, text)`` items in file order;
-    ``text`` is the value as a YAML string for ``-p name:=text``.
+    ``text`` is the value as a YAML string for ``-p name:=text``. ``env`` holds the
+    ``(name, value)`` pairs of the ``set_env`` entries before the node, added to the
+    node's environment.
     """
 
     package: str
@@ -98,6 +106,7 @@ class NodeSpec:
     on_exit_shutdown: bool = False
     sigterm_timeout: float = DEFAULT_SIGTERM_TIMEOUT
     sigkill_timeout: float = DEFAULT_SIGKILL_TIMEOUT
+    env: tuple[tuple[str, str], ...] = ()
 
     def ros_arguments(self) -> list[str]:
         """Return the ``--ros-args ...`` part of the command line."""
@@ -116,6 +125,11 @@ class NodeSpec:
     def command(self, executable_path: str | Path) -> list[str]:
         """Return the full command line with ``executable_path`` as argv[0]."""
         return [str(executable_path), *self.args, *self.ros_arguments()]
+
+    def shell_line(self, executable_path: str | Path) -> str:
+        """Return :meth:`command` as one shell line, preceded by ``NAME=VALUE`` of ``env``."""
+        assignments = [f'{name}={shlex.quote(value)}' for name, value in self.env]
+        return ' '.join([*assignments, shlex.join(self.command(executable_path))])
 
 
 @dataclass(frozen=True)
@@ -334,7 +348,19 @@ def _timeout(body: dict, key: str, ctx: _Context, where: str, default: float) ->
     return seconds
 
 
-def _parse_node(body: Any, ctx: _Context, where: str, names: set[str]) -> NodeSpec:
+def _parse_set_env(body: Any, ctx: _Context, where: str) -> tuple[str, str]:
+    body = _mapping(body, ctx, where, SET_ENV_KEYS)
+    for required in SET_ENV_KEYS:
+        if required not in body:
+            raise ctx.error(where, f"missing required key '{required}'")
+    name = _string(body['name'], ctx, where, 'name')
+    if not _NAME.match(name):
+        raise ctx.error(where, f"key 'name': {name!r} is not an environment variable name")
+    return name, _string(body['value'], ctx, f"{where} '{name}'", 'value')
+
+
+def _parse_node(body: Any, ctx: _Context, where: str, names: set[str],
+                env: Mapping[str, str]) -> NodeSpec:
     body = _mapping(body, ctx, where, NODE_KEYS)
     for required in ('pkg', 'exec'):
         if required not in body:
@@ -373,7 +399,8 @@ def _parse_node(body: Any, ctx: _Context, where: str, names: set[str]) -> NodeSp
         remaps=_parse_remaps(body['remap'], ctx, where) if 'remap' in body else (),
         args=split['args'], ros_args=split['ros_args'], on_exit_shutdown=on_exit,
         sigterm_timeout=_timeout(body, 'sigterm_timeout', ctx, where, DEFAULT_SIGTERM_TIMEOUT),
-        sigkill_timeout=_timeout(body, 'sigkill_timeout', ctx, where, DEFAULT_SIGKILL_TIMEOUT))
+        sigkill_timeout=_timeout(body, 'sigkill_timeout', ctx, where, DEFAULT_SIGKILL_TIMEOUT),
+        env=tuple(env.items()))
 
 
 def parse_launch_text(text: str, path: str | Path, overrides: Mapping[str, str] | None = None,
@@ -413,6 +440,7 @@ def parse_launch_text(text: str, path: str | Path, overrides: Mapping[str, str] 
     args: list[ArgSpec] = []
     nodes: list[NodeSpec] = []
     names: set[str] = set()
+    env: dict[str, str] = {}
     for index, entry in enumerate(entries):
         where = f'entry {index + 1}'
         if not isinstance(entry, dict) or len(entry) != 1:
@@ -426,8 +454,12 @@ def parse_launch_text(text: str, path: str | Path, overrides: Mapping[str, str] 
                             'the ROS 2 YAML launch format)')
         if kind == 'arg':
             args.append(_parse_arg(entry[kind], ctx, where))
+        elif kind == 'set_env':
+            name, value = _parse_set_env(entry[kind], ctx, where)
+            env.pop(name, None)  # the later value wins, and comes last
+            env[name] = value
         else:
-            nodes.append(_parse_node(entry[kind], ctx, where, names))
+            nodes.append(_parse_node(entry[kind], ctx, where, names, env))
     if ctx.overrides:
         unknown = sorted(ctx.overrides)
         raise ctx.error('command line', f'unknown launch argument(s) {", ".join(unknown)} '

@@ -2,7 +2,8 @@
 
 Each node runs as the command line of its
 :class:`~auv_nacfb.launch.description.NodeSpec`, in its own process group (a terminal's
-Ctrl-C reaches only the launcher, which then stops the nodes in order).
+Ctrl-C reaches only the launcher, which then stops the nodes in order), with the
+launcher's environment plus the file's ``set_env`` entries that precede the node.
 
 Supervision and exit codes
 --------------------------
@@ -15,8 +16,9 @@ Signals go to the PIDs the launcher started, never by name. The launch ends when
   ``sim.duration``): exit code 0 if it exited 0 and every other node stopped on SIGINT
   with code 0, else 1 (the nodes that did not are named);
 * any other node exits by itself (a death): exit code 1, naming it and its exit code;
-* the launcher gets SIGINT (exit code 130) or SIGTERM (143). A second signal during
-  the shutdown skips the remaining grace periods.
+* the launcher gets SIGINT (exit code 130), SIGTERM (143) or SIGHUP (129: its terminal
+  or SSH session went away); each stops the nodes in order as above. A second signal
+  during the shutdown skips the remaining grace periods.
 
 Exit code 2: a usage or launch file error (nothing is started), or an executable that
 cannot be started.
@@ -24,33 +26,57 @@ cannot be started.
 This differs from ``ros2 launch``, which keeps going when a node without ``on_exit``
 dies and stops every process at once; ``on_exit: shutdown`` means the same in both.
 
+When the launcher itself dies
+-----------------------------
+A launcher killed by SIGKILL (or by the OOM killer, or a crash) cannot stop anything, so
+each child asks the kernel, between fork and exec, to send it SIGTERM when the launcher
+dies (``prctl(PR_SET_PDEATHSIG)``; :data:`PARENT_DEATH_SIGNAL`). Every node treats SIGTERM
+like SIGINT, so the nodes shut down cleanly, all at once (nobody is left to order them or
+to escalate): the recorder closes its bag, and Fast DDS removes its own shared-memory
+files. The kernel sends that signal when the *thread* that forked the child ends: the
+children are started from the thread that runs :meth:`Supervisor.run`, which returns only
+after every child has stopped. A child that finds the launcher already gone right after
+the ``prctl`` (it died during the fork) exits at once.
+
 A node killed by a signal leaves Fast DDS shared-memory files in ``/dev/shm``; the
-supervisor records the lock files each child holds open and removes the segments it
-left (:mod:`auv_nacfb.launch.fastdds_shm`).
+supervisor records the lock files each child holds open and the segments it maps, and
+removes the segments it left; once every node has stopped, also the port segments that
+nodes stopping together left without a lock (:mod:`auv_nacfb.launch.fastdds_shm`). After
+a SIGKILL of the launcher nobody is left to do that: the nodes' clean exit on SIGTERM
+removes their own files, but such a lock-less port segment can remain (Fast DDS treats
+it as a zombie and recreates it when the port is used again).
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
-import shlex
 import signal
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
 from auv_nacfb.launch.description import LaunchDescription, NodeSpec, resolve_executable
-from auv_nacfb.launch.fastdds_shm import clean_fastdds_segments, fastdds_locks_of
+from auv_nacfb.launch.fastdds_shm import (
+    clean_fastdds_segments,
+    fastdds_locks_of,
+    fastdds_segments_of,
+)
 
 EXIT_OK = 0
 EXIT_NODE_FAILED = 1
 EXIT_USAGE = 2
 EXIT_SIGINT = 128 + signal.SIGINT    # 130
 EXIT_SIGTERM = 128 + signal.SIGTERM  # 143
+EXIT_SIGHUP = 128 + signal.SIGHUP    # 129
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # the launcher's, handled alike
+PARENT_DEATH_SIGNAL = signal.SIGTERM  # what each child gets from the kernel if we die
+_PR_SET_PDEATHSIG = 1                 # <linux/prctl.h>
 POLL_INTERVAL = 0.05           # s, how often the supervisor looks at its children
 SHM_REFRESH_INTERVAL = 1.0     # s, how often it re-reads the children's /dev/shm files
 ESCALATED_GRACE = 0.2          # s, grace after a second launcher signal
@@ -63,9 +89,37 @@ class _Child:
     process: subprocess.Popen | None = None
     reader: threading.Thread | None = None
     shm_locks: set[str] = field(default_factory=set)
+    shm_mapped: set[str] = field(default_factory=set)  # '<segment>_el' of what it maps
     signalled: bool = False
     escalated: str | None = None  # 'SIGTERM' or 'SIGKILL' when SIGINT was not enough
     returncode: int | None = None
+
+
+def _parent_death_signal() -> Callable[[], None] | None:
+    """Return the ``preexec_fn`` that makes a child get PARENT_DEATH_SIGNAL when we die.
+
+    ``prctl`` is looked up here, in the launcher, so that the child between fork and exec
+    only calls it. None where there is no ``prctl`` (not Linux).
+    """
+    if not sys.platform.startswith('linux'):
+        return None
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong,
+                      ctypes.c_ulong]
+    prctl.restype = ctypes.c_int
+    launcher = os.getpid()
+    signum = int(PARENT_DEATH_SIGNAL)
+
+    def set_parent_death_signal() -> None:  # runs in the child, between fork and exec
+        if prctl(_PR_SET_PDEATHSIG, signum, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), 'prctl(PR_SET_PDEATHSIG) failed')
+        if os.getppid() != launcher:  # the launcher died before the prctl took effect
+            os._exit(128 + signum)
+
+    return set_parent_death_signal
 
 
 def describe_exit(code: int) -> str:
@@ -90,7 +144,8 @@ class Supervisor:
     out : TextIO, optional
         Where the children's output and the launcher's messages go (default stdout).
     env : Mapping[str, str], optional
-        The children's environment (default: the launcher's, with PYTHONUNBUFFERED=1).
+        The children's environment (default: the launcher's, with PYTHONUNBUFFERED=1), to
+        which each node's ``set_env`` variables are added.
     """
 
     def __init__(self, description: LaunchDescription, exec_dirs: Sequence[str | Path] = (),
@@ -104,6 +159,7 @@ class Supervisor:
         child_env = dict(os.environ if env is None else env)
         child_env.setdefault('PYTHONUNBUFFERED', '1')
         self._env = child_env
+        self._preexec = _parent_death_signal()
         self.children = [_Child(node, node.command(resolve_executable(node, exec_dirs)))
                          for node in description.nodes]
 
@@ -138,7 +194,7 @@ class Supervisor:
         """Run the launch to its end; return the exit code (module docstring)."""
         previous = {}
         if threading.current_thread() is threading.main_thread():
-            for signum in (signal.SIGINT, signal.SIGTERM):
+            for signum in STOP_SIGNALS:
                 previous[signum] = signal.signal(signum, self._on_signal)
         try:
             return self._run()
@@ -147,10 +203,12 @@ class Supervisor:
                 signal.signal(signum, handler)
 
     def _start(self, child: _Child) -> None:
-        self.say(f'starting {child.node.name}: {shlex.join(child.command)}')
+        executable = child.command[0]
+        self.say(f'starting {child.node.name}: {child.node.shell_line(executable)}')
         child.process = subprocess.Popen(
             child.command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, env=self._env, process_group=0)
+            stderr=subprocess.STDOUT, env={**self._env, **dict(child.node.env)},
+            process_group=0, preexec_fn=self._preexec)
         child.reader = threading.Thread(target=self._pump, args=(child,),
                                         name=f'output-{child.node.name}', daemon=True)
         child.reader.start()
@@ -159,6 +217,7 @@ class Supervisor:
         for child in self.children:
             if child.process is not None and child.process.poll() is None:
                 child.shm_locks |= fastdds_locks_of(child.process.pid)
+                child.shm_mapped |= fastdds_segments_of(child.process.pid)
 
     def _run(self) -> int:
         ended: _Child | None = None
@@ -207,7 +266,7 @@ class Supervisor:
         if unclean:
             self.say('not every node stopped cleanly: ' + '; '.join(unclean))
         if self._signals and ended is None:
-            return EXIT_SIGINT if self._signals[0] == signal.SIGINT else EXIT_SIGTERM
+            return 128 + self._signals[0]  # EXIT_SIGINT, EXIT_SIGTERM or EXIT_SIGHUP
         assert ended is not None
         if not (ended.node.on_exit_shutdown and ended.returncode == 0) or unclean:
             return EXIT_NODE_FAILED
@@ -232,6 +291,7 @@ class Supervisor:
         assert process is not None
         if process.poll() is None:
             child.shm_locks |= fastdds_locks_of(process.pid)
+            child.shm_mapped |= fastdds_segments_of(process.pid)
             child.signalled = True
             process.send_signal(signal.SIGINT)
             if not self._wait(child, child.node.sigterm_timeout):
@@ -284,4 +344,13 @@ class Supervisor:
                                f'({describe_exit(child.returncode)})')
             elif child.returncode != 0:
                 unclean.append(f'{child.node.name}: {describe_exit(child.returncode)}')
+        self._clean_leftover_segments()
         return unclean
+
+    def _clean_leftover_segments(self) -> None:
+        """Every child stopped: remove the Fast DDS segments they left with no lock."""
+        names = set().union(*(c.shm_locks | c.shm_mapped for c in self.children))
+        removed = clean_fastdds_segments(names, missing_lock_is_dead=True)
+        if removed:
+            self.say(f"removed {len(removed)} Fast DDS shared-memory files the nodes left "
+                     f"unlocked: {', '.join(removed)}")
