@@ -43,6 +43,7 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE_NAME}']),
         (f'share/{PACKAGE_NAME}', ['package.xml']),
         *share_files(f'share/{PACKAGE_NAME}/config', 'config/*.yaml'),
+        *share_files(f'share/{PACKAGE_NAME}/config', 'config/*.xml'),
         *share_files(f'share/{PACKAGE_NAME}/config/sweeps', 'config/sweeps/*.yaml'),
         *share_files(f'share/{PACKAGE_NAME}/config/scenarios', 'config/scenarios/*.yaml'),
         *share_files(f'share/{PACKAGE_NAME}/msg_defs', 'msg_defs/*.yaml'),

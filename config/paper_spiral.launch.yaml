@@ -18,6 +18,12 @@ launch:
     default: nacfb
     description: controller.type of the run
     choice: [{value: nacfb}, {value: smc}, {value: backstepping}]
+# Loopback only: every node uses the shared-memory transport alone, no IP socket
+# (docs/safety.md, "DDS exposure"). A tool that should see this graph needs the same two.
+- set_env:
+    name: FASTDDS_DEFAULT_PROFILES_FILE
+    value: $(find-pkg-share auv_nacfb)/config/fastdds_loopback_only.xml
+- set_env: {name: ROS_AUTOMATIC_DISCOVERY_RANGE, value: SYSTEM_DEFAULT}
 
 - node:
     pkg: auv_nacfb
