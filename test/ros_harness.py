@@ -3,7 +3,8 @@
 Isolation: each :class:`RosHarness` gets its own ``ROS_DOMAIN_ID`` (1..101, from the pid and
 a counter, claimed with an flock in /tmp/auv_nacfb_ros_domains so that concurrent runs of
 this harness never share one) and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, for the node
-processes it starts and for its own probe node. :meth:`RosHarness.close` always stops the
+processes it starts and for its own probe node (a test may add variables to a node's
+environment, e.g. :func:`loopback_only_env`). :meth:`RosHarness.close` always stops the
 processes (SIGINT, 5 s grace, then SIGKILL, by PID only) and removes the ``/dev/shm`` Fast
 DDS files that appeared during the test and that no live process still maps or holds open.
 Started processes also get SIGKILL from the kernel if the test process dies first.
@@ -15,13 +16,15 @@ import atexit
 import ctypes
 import fcntl
 import gc
+import ipaddress
 import itertools
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +39,7 @@ REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 CONFIG_FILES = tuple(REPO / 'config' / name
                      for name in ('vehicle.yaml', 'controllers.yaml', 'paper_spiral.yaml'))
+DEMO_LAUNCH_FILE = REPO / 'config' / 'paper_spiral.launch.yaml'
 GRACE_S = 5.0
 PROBE_DEPTH = 100_000    # history of the probe's subscriptions (see collect)
 SHM_PATTERNS = ('fastdds_*', 'sem.fastdds_*')
@@ -174,8 +178,11 @@ class RosHarness:
     # --- processes ----------------------------------------------------------------------------
 
     def start(self, executable: str, ros_params: Sequence[str] = (),
-              config: bool = True) -> NodeProcess:
-        """Start ``.venv/bin/<executable> --ros-args --params-file ... -p ...``."""
+              config: bool = True, env: Mapping[str, str] | None = None) -> NodeProcess:
+        """Start ``.venv/bin/<executable> --ros-args --params-file ... -p ...``.
+
+        ``env`` adds variables to the node's environment (after the harness's own).
+        """
         command = [str(BIN / executable), '--ros-args']
         for path in CONFIG_FILES if config else ():
             command += ['--params-file', str(path)]
@@ -184,7 +191,8 @@ class RosHarness:
         log = self.tmp_path / f'{executable}-{len(self.processes)}.log'
         with log.open('wb') as sink:
             popen = subprocess.Popen(command, stdout=sink, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, env=self.env, cwd=REPO,
+                                     stdin=subprocess.DEVNULL, env={**self.env, **(env or {})},
+                                     cwd=REPO,
                                      preexec_fn=_die_with_parent)
         process = NodeProcess(executable, popen, log)
         self.processes.append(process)
@@ -324,3 +332,150 @@ def remove_orphaned_shm(existing_before: set[Path], but_self: bool = False) -> l
             except OSError:
                 pass
     return removed
+
+
+# --- what a process exposes -------------------------------------------------------------------
+
+def loopback_only_env() -> dict[str, str]:
+    """Return the ``set_env`` variables of the demo launch file (loopback-only Fast DDS)."""
+    from auv_nacfb.launch import parse_launch_file
+
+    return dict(parse_launch_file(DEMO_LAUNCH_FILE).nodes[0].env)
+
+
+def children_of(pid: int) -> set[int]:
+    """PIDs whose parent is ``pid`` (from /proc/*/stat)."""
+    found = set()
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / 'stat').read_text()
+        except OSError:
+            continue
+        if int(stat.rsplit(')', 1)[1].split()[1]) == pid:
+            found.add(int(entry.name))
+    return found
+
+
+def is_alive(pid: int) -> bool:
+    """Tell whether ``pid`` is a live process (a zombie counts as gone)."""
+    try:
+        status = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return False
+    return 'State:\tZ' not in status
+
+
+def shm_files_of(pid: int) -> set[Path]:
+    """Return the Fast DDS files in /dev/shm that process ``pid`` has open or mapped."""
+    names: set[str] = set()
+    try:
+        for fd in Path(f'/proc/{pid}/fd').iterdir():
+            try:
+                names.add(os.readlink(fd))
+            except OSError:
+                continue
+        for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
+            if '/dev/shm/' in line:
+                names.add(line[line.index('/dev/shm/'):].split(' (deleted)')[0])
+    except OSError:
+        pass
+    return {Path(name) for name in names if name.startswith('/dev/shm/')
+            and any(Path(name).match(pattern) for pattern in SHM_PATTERNS)}
+
+
+def _address(text: str) -> tuple[str, int]:
+    """``'0100007F:1F90'`` of /proc/net/udp (or its IPv6 form) as ``('127.0.0.1', 8080)``."""
+    address, port = text.split(':')
+    raw = bytes.fromhex(address)
+    # the kernel prints each 32-bit word in host (little-endian) order
+    raw = b''.join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
+    family = socket.AF_INET if len(raw) == 4 else socket.AF_INET6
+    return socket.inet_ntop(family, raw), int(port, 16)
+
+
+def ip_sockets(pid: int) -> list[tuple[str, str, int]]:
+    """Return the IP sockets of process ``pid``: ``(protocol, local address, local port)``.
+
+    Each ``/proc/<pid>/fd`` entry ``socket:[inode]`` is looked up in the process's own
+    ``/proc/<pid>/net/{udp,udp6,tcp,tcp6}`` (its network namespace). A socket that joined
+    a multicast group is listed with the address it is bound to (0.0.0.0 or the group).
+    """
+    inodes = set()
+    for fd in Path(f'/proc/{pid}/fd').iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith('socket:['):
+            inodes.add(target[len('socket:['):-1])
+    found = []
+    for protocol in ('udp', 'udp6', 'tcp', 'tcp6'):
+        for line in Path(f'/proc/{pid}/net/{protocol}').read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[9] in inodes:
+                found.append((protocol, *_address(fields[1])))
+    return sorted(found)
+
+
+def is_loopback(address: str) -> bool:
+    """Tell whether ``address`` is a loopback address (0.0.0.0 and :: are not)."""
+    return ipaddress.ip_address(address).is_loopback
+
+
+class DemoLaunch:
+    """``auv-nacfb launch`` of the demo launch file, a subprocess in a private ROS domain.
+
+    Its output goes to ``tmp_path/launch.log``, its bag to ``tmp_path/bag``.
+    :meth:`close` always stops the launcher and every node it started (SIGKILL, by PID:
+    the nodes are recorded by :meth:`wait_connected`) and removes the Fast DDS files that
+    appeared meanwhile and that no live process uses.
+    """
+
+    NODES = 5
+
+    def __init__(self, tmp_path: Path, *arguments: str) -> None:
+        self.domain_id, self.domain_lock = claim_domain()
+        self.shm_before = shm_files()
+        self.bag = tmp_path / 'bag'
+        self.log = tmp_path / 'launch.log'
+        self.nodes: set[int] = set()
+        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+        with self.log.open('wb') as sink:
+            self.process = subprocess.Popen(
+                [sys.executable, '-m', 'auv_nacfb.cli', 'launch', str(DEMO_LAUNCH_FILE),
+                 f'bag_path:={self.bag}', *arguments], stdout=sink, stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL, env=env, cwd=REPO)
+
+    def output(self) -> str:
+        """Everything the launcher and the nodes printed so far."""
+        return self.log.read_text(encoding='utf-8', errors='replace')
+
+    def wait_connected(self, timeout: float = 60.0) -> set[int]:
+        """Wait until plant_sim reports the graph connected; return the nodes' PIDs."""
+        deadline = time.monotonic() + timeout
+        while 'graph connected' not in self.output():
+            assert self.process.poll() is None, self.output()
+            assert time.monotonic() < deadline, 'the graph never connected:\n' + self.output()
+            time.sleep(0.1)
+        self.nodes = children_of(self.process.pid)
+        assert len(self.nodes) == self.NODES, self.output()
+        return set(self.nodes)
+
+    def close(self) -> None:
+        """Kill whatever is left of the launch, by PID; remove its orphaned /dev/shm files."""
+        try:
+            if self.process.poll() is None:
+                self.process.kill()
+            self.process.wait(10.0)
+            for pid in self.nodes:
+                if is_alive(pid):
+                    os.kill(pid, signal.SIGKILL)
+            deadline = time.monotonic() + 5.0
+            while any(is_alive(pid) for pid in self.nodes) and time.monotonic() < deadline:
+                time.sleep(0.05)
+            remove_orphaned_shm(self.shm_before)
+        finally:
+            self.domain_lock.close()

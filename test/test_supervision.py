@@ -1,0 +1,116 @@
+"""Supervision that survives the supervisor: the demo graph when the launcher dies or hangs up.
+
+The real five nodes run under ``auv-nacfb launch`` (:class:`ros_harness.DemoLaunch`). The
+nodes are not the test's children: their PIDs come from /proc (parent = the launcher)
+once the graph is connected, and so do the Fast DDS files in /dev/shm each has open or
+mapped, less those that existed before the launch (other tests share /dev/shm).
+"""
+
+from __future__ import annotations
+
+import re
+import signal
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from ros_harness import DemoLaunch, is_alive, shm_files_of, shm_in_use
+
+from auv_nacfb.bag.reader import read_run_bag
+from auv_nacfb.launch.supervisor import EXIT_SIGHUP
+
+pytestmark = pytest.mark.ros
+
+EXIT_WITHIN_S = 2.0     # the nodes must be gone this long after the launcher is SIGKILLed
+ORDER = ('plant_sim', 'nacfb_controller', 'path_guidance', 'disturbance_generator',
+         'bag_recorder')  # reverse file order
+
+
+@pytest.fixture
+def demo(tmp_path) -> Iterator[DemoLaunch]:
+    """Start the demo launch; kill whatever is left of it afterwards, by PID."""
+    launch = DemoLaunch(tmp_path)
+    try:
+        yield launch
+    finally:
+        launch.close()
+
+
+def _their_shm_files(demo: DemoLaunch, nodes: set[int]) -> set[Path]:
+    files = set().union(*(shm_files_of(pid) for pid in nodes)) - demo.shm_before
+    assert files, 'the nodes hold no Fast DDS shared-memory file: nothing to check'
+    return files
+
+
+def _wait_gone(nodes: set[int], since: float, timeout: float) -> dict[int, float]:
+    """Poll /proc until every node is gone; return each one's exit time after ``since``."""
+    gone: dict[int, float] = {}
+    while len(gone) < len(nodes) and time.monotonic() - since < timeout:
+        for pid in nodes - set(gone):
+            if not is_alive(pid):
+                gone[pid] = time.monotonic() - since
+        time.sleep(0.01)
+    return gone
+
+
+def _left_behind(files: set[Path]) -> list[str]:
+    """Return the files of ``files`` still in /dev/shm that no live process uses."""
+    used = shm_in_use()
+    return sorted(str(path) for path in files if path.exists() and str(path) not in used)
+
+
+def _is_lockless_port_segment(name: str) -> bool:
+    """Tell whether ``name`` is a port segment whose listener removed its ``_el`` lock."""
+    path = Path(name)
+    return path.name.startswith('fastdds_port') and not path.name.endswith('_el') \
+        and not path.with_name(f'{path.name}_el').exists()
+
+
+def _assert_the_bag_is_closed(demo: DemoLaunch) -> None:
+    assert (demo.bag / 'metadata.yaml').is_file(), demo.output()
+    assert read_run_bag(demo.bag).log.n > 0
+
+
+def test_sigkill_of_the_launcher_stops_every_node_within_2_s_leaving_no_shm(demo):
+    """SIGKILL to the launcher: the kernel SIGTERMs each node, which shuts down cleanly."""
+    nodes = demo.wait_connected()
+    time.sleep(1.0)                         # a few hundred steps
+    files = _their_shm_files(demo, nodes)
+    killed = time.monotonic()
+    demo.process.kill()
+    assert demo.process.wait(10.0) == -signal.SIGKILL
+    gone = _wait_gone(nodes, killed, EXIT_WITHIN_S)
+    print(f'nodes gone {", ".join(f"{s:.2f}" for s in sorted(gone.values()))} s after the '
+          f'SIGKILL of the launcher; {len(files)} Fast DDS files of theirs')
+    assert set(gone) == nodes, f'still running {EXIT_WITHIN_S} s after the launcher died: ' \
+        f'{sorted(nodes - set(gone))}\n' + demo.output()
+    # Each node removed its own segments and locks. Nodes stopping together can leave a
+    # port segment without its lock (Fast DDS 3.2.3, on a loaded machine), which Fast DDS
+    # treats as a zombie; with the launcher dead nobody removes it (the fixture does).
+    left = _left_behind(files)
+    lockless = [name for name in left if _is_lockless_port_segment(name)]
+    print(f'{len(lockless)} lock-less port segments left: {lockless}')
+    assert [name for name in left if name not in lockless] == []
+    _assert_the_bag_is_closed(demo)         # the recorder got SIGTERM and closed its bag
+
+
+def test_sighup_stops_the_graph_in_order_like_sigterm_and_exits_129(demo):
+    """SIGHUP (terminal or SSH session gone): the nodes stop in reverse order, exit 129."""
+    nodes = demo.wait_connected()
+    time.sleep(1.0)
+    files = _their_shm_files(demo, nodes)
+    hung_up = time.monotonic()
+    demo.process.send_signal(signal.SIGHUP)
+    code = demo.process.wait(60.0)
+    took = time.monotonic() - hung_up
+    output = demo.output()
+    print(f'launcher exited {code} {took:.2f} s after SIGHUP')
+    assert code == EXIT_SIGHUP, output
+    assert not [pid for pid in nodes if is_alive(pid)], output
+    assert '[launch] got SIGHUP: stopping the nodes' in output
+    stops = [re.search(rf'\[launch\] {node} stopped \(exit code 0\)', output) for node in ORDER]
+    assert all(stops), output
+    assert [m.start() for m in stops] == sorted(m.start() for m in stops), output
+    assert _left_behind(files) == []
+    _assert_the_bag_is_closed(demo)
