@@ -32,7 +32,7 @@ from auv_nacfb.launch.description import (
     parse_launch_file,
     parse_launch_text,
 )
-from auv_nacfb.launch.fastdds_shm import clean_fastdds_segments
+from auv_nacfb.launch.fastdds_shm import clean_fastdds_segments, of_domain
 from auv_nacfb.launch.supervisor import (
     EXIT_NODE_FAILED,
     EXIT_OK,
@@ -325,6 +325,14 @@ def test_with_missing_lock_is_dead_a_lockless_unused_segment_is_removed_too(tmp_
     assert sorted(removed) == ['fastdds_port1', 'fastdds_port3', 'fastdds_port3_el',
                                'sem.fastdds_port1_mutex']
     assert sorted(p.name for p in tmp_path.iterdir()) == ['fastdds_port2']
+
+
+def test_only_the_ports_of_the_domain_and_data_segments_are_kept_for_the_cleanup():
+    """Ports of other domains (or shared ones such as 7000) are never the launch's own."""
+    names = {'fastdds_port7000_el', 'fastdds_port9900_el', 'fastdds_port10149_el',
+             'fastdds_port10150_el', 'fastdds_0123456789abcdef_el'}
+    assert of_domain(names, 10) == {'fastdds_port9900_el', 'fastdds_port10149_el',
+                                    'fastdds_0123456789abcdef_el'}
 
 
 # --- supervision with stand-in nodes ----------------------------------------------------------

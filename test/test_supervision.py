@@ -3,11 +3,13 @@
 The real five nodes run under ``auv-nacfb launch`` (:class:`ros_harness.DemoLaunch`). The
 nodes are not the test's children: their PIDs come from /proc (parent = the launcher)
 once the graph is connected, and so do the Fast DDS files in /dev/shm each has open or
-mapped, less those that existed before the launch (other tests share /dev/shm).
+mapped, less those that existed before the launch (other tests share /dev/shm). Each
+test runs in its own ROS domain (:func:`ros_harness.claim_domain`).
 """
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import time
@@ -18,6 +20,7 @@ import pytest
 from ros_harness import DemoLaunch, is_alive, shm_files_of, shm_in_use
 
 from auv_nacfb.bag.reader import read_run_bag
+from auv_nacfb.launch.fastdds_shm import of_domain
 from auv_nacfb.launch.supervisor import EXIT_SIGHUP
 
 pytestmark = pytest.mark.ros
@@ -83,8 +86,11 @@ def test_sigkill_of_the_launcher_stops_every_node_within_2_s_leaving_no_shm(demo
     gone = _wait_gone(nodes, killed, EXIT_WITHIN_S)
     print(f'nodes gone {", ".join(f"{s:.2f}" for s in sorted(gone.values()))} s after the '
           f'SIGKILL of the launcher; {len(files)} Fast DDS files of theirs')
+    # each node's exit costs ~0.2 s of CPU and all five exit at once: on 2 cores with a load
+    # average above ~5 from other jobs this can exceed 2 s (docs/safety.md, Supervision)
     assert set(gone) == nodes, f'still running {EXIT_WITHIN_S} s after the launcher died: ' \
-        f'{sorted(nodes - set(gone))}\n' + demo.output()
+        f'{sorted(nodes - set(gone))} (load average {os.getloadavg()[0]:.1f})\n' \
+        + demo.output()
     # Each node removed its own segments and locks. Nodes stopping together can leave a
     # port segment without its lock (Fast DDS 3.2.3, on a loaded machine), which Fast DDS
     # treats as a zombie; with the launcher dead nobody removes it (the fixture does).
@@ -112,5 +118,11 @@ def test_sighup_stops_the_graph_in_order_like_sigterm_and_exits_129(demo):
     stops = [re.search(rf'\[launch\] {node} stopped \(exit code 0\)', output) for node in ORDER]
     assert all(stops), output
     assert [m.start() for m in stops] == sorted(m.start() for m in stops), output
-    assert _left_behind(files) == []
+    # The launcher removed the lock-less port segments of its own domain; shared port
+    # numbers (fastdds_port70xx) it leaves alone, as other domains may be using them.
+    left = _left_behind(files)
+    lockless = [name for name in left if _is_lockless_port_segment(name)]
+    print(f'{len(lockless)} lock-less port segments left (other domains): {lockless}')
+    assert [name for name in left if name not in lockless] == []
+    assert of_domain({f'{Path(name).name}_el' for name in lockless}, demo.domain_id) == set()
     _assert_the_bag_is_closed(demo)

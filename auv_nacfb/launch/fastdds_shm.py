@@ -13,7 +13,10 @@ Nodes that stop cleanly at nearly the same time can also leave a port segment be
 Fast DDS 3.2.3 on a loaded machine). The launcher therefore also records the segments
 each child maps (``/proc/<pid>/maps``, :func:`fastdds_segments_of`) and, once every
 child has stopped, removes those whose lock file is gone or free and that no process
-maps or holds open (``missing_lock_is_dead``). Nothing else in ``/dev/shm`` is touched.
+maps or holds open (``missing_lock_is_dead``), limited to the ports of the launch's own
+ROS domain (:func:`of_domain`): other port numbers (e.g. ``fastdds_port70xx``) are shared
+with participants of other domains, which might be creating one right then. Nothing else
+in ``/dev/shm`` is touched.
 """
 
 from __future__ import annotations
@@ -60,6 +63,22 @@ def fastdds_segments_of(pid: int) -> set[str]:
             if not name.endswith('_el'):
                 names.add(f'{name}_el')
     return names
+
+
+def of_domain(lock_names: set[str], domain_id: int) -> set[str]:
+    """Keep the data segments and the ports of ROS domain ``domain_id`` of ``lock_names``.
+
+    A domain's RTPS ports are ``7400 + 250 * domain_id`` and the 249 after it; data
+    segments (``fastdds_<16 hex>_el``) have random names and are kept.
+    """
+    first = 7400 + 250 * domain_id
+    kept = set()
+    for name in lock_names:
+        port = name[len('fastdds_port'):-len('_el')] if name.startswith('fastdds_port') \
+            and name.endswith('_el') else None
+        if port is None or (port.isdigit() and first <= int(port) < first + 250):
+            kept.add(name)
+    return kept
 
 
 def _in_use(shm_dir: Path) -> set[str]:

@@ -40,8 +40,9 @@ the ``prctl`` (it died during the fork) exits at once.
 
 A node killed by a signal leaves Fast DDS shared-memory files in ``/dev/shm``; the
 supervisor records the lock files each child holds open and the segments it maps, and
-removes the segments it left; once every node has stopped, also the port segments that
-nodes stopping together left without a lock (:mod:`auv_nacfb.launch.fastdds_shm`). After
+removes the segments it left; once every node has stopped, also the port segments of its
+ROS domain that nodes stopping together left without a lock
+(:mod:`auv_nacfb.launch.fastdds_shm`). After
 a SIGKILL of the launcher nobody is left to do that: the nodes' clean exit on SIGTERM
 removes their own files, but such a lock-less port segment can remain (Fast DDS treats
 it as a zombie and recreates it when the port is used again).
@@ -66,6 +67,7 @@ from auv_nacfb.launch.fastdds_shm import (
     clean_fastdds_segments,
     fastdds_locks_of,
     fastdds_segments_of,
+    of_domain,
 )
 
 EXIT_OK = 0
@@ -349,7 +351,14 @@ class Supervisor:
 
     def _clean_leftover_segments(self) -> None:
         """Every child stopped: remove the Fast DDS segments they left with no lock."""
-        names = set().union(*(c.shm_locks | c.shm_mapped for c in self.children))
+        names: set[str] = set()
+        for child in self.children:
+            env = {**self._env, **dict(child.node.env)}
+            try:
+                domain_id = int(env.get('ROS_DOMAIN_ID') or 0)
+            except ValueError:
+                continue
+            names |= of_domain(child.shm_locks | child.shm_mapped, domain_id)
         removed = clean_fastdds_segments(names, missing_lock_is_dead=True)
         if removed:
             self.say(f"removed {len(removed)} Fast DDS shared-memory files the nodes left "
