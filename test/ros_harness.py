@@ -348,8 +348,9 @@ def _remove_session_shm() -> None:
         remove_orphaned_shm(_session_shm, but_self=True)
 
 
-#: s, age below which a Fast DDS file is never removed as orphaned (it may be in creation).
-SHM_MIN_AGE = 2.0
+#: s, age below which a Fast DDS file is not removed as orphaned (it may be in creation; the
+#: module and session clean-ups take it later).
+SHM_MIN_AGE = 1.0
 
 
 def remove_orphaned_shm(existing_before: set[Path], but_self: bool = False) -> list[Path]:
