@@ -23,7 +23,7 @@ import pytest
 
 from auv_nacfb import cli
 from auv_nacfb import launch as launch_package
-from auv_nacfb.config import find_share_file
+from auv_nacfb.config import DEFAULT_CONFIG_FILES, find_share_file
 from auv_nacfb.launch import command
 from auv_nacfb.launch.description import (
     LaunchError,
@@ -91,8 +91,7 @@ def test_the_demo_launch_file_parses_into_the_five_nodes():
                      'nacfb_controller', 'plant_sim']
     assert [n.name for n in description.nodes if n.on_exit_shutdown] == ['plant_sim']
     assert description.values == {'bag_path': 'runs/graph/bag', 'controller_type': 'nacfb'}
-    files = [str(SHARE / 'config' / name)
-             for name in ('vehicle.yaml', 'controllers.yaml', 'paper_spiral.yaml')]
+    files = [str(SHARE / name) for name in DEFAULT_CONFIG_FILES]   # the CLI's files
     for node in description.nodes:
         assert node.package == 'auv_nacfb' and node.executable == node.name
         assert [p[1] for p in node.params if p[0] == 'file'] == files
