@@ -42,7 +42,8 @@ ANGLE_TOL = 1e-12             # rad: theta, psi go through a quaternion
 NODE_TOPICS = {
     'plant_sim': (('wrench_cmd', 'disturbance'), ('clock', 'odom', 'wrench_applied')),
     'path_guidance': (('odom',), ('path_error', 'desired_path')),
-    'nacfb_controller': (('odom', 'path_error'), ('wrench_cmd', 'controller_state')),
+    'nacfb_controller': (('odom', 'path_error', 'wrench_applied'),
+                         ('wrench_cmd', 'controller_state', 'diagnostics')),
     'disturbance_generator': (('odom',), ('disturbance',)),
 }
 EXECUTABLE_NODE = {name: name for name in NODE_TOPICS}
@@ -202,8 +203,13 @@ def test_controller_answers_an_odometry_and_path_error_pair_with_the_core_wrench
     np.testing.assert_allclose(conv.tau_from_wrench(commands[0]), tau, rtol=1e-9, atol=1e-9)
     t, values = conv.telemetry_from_message(states[0])
     assert t == 0.0
-    assert tuple(values) == controller.telemetry_labels
-    np.testing.assert_allclose(list(values.values()), telemetry, rtol=1e-9, atol=1e-9)
+    labels = controller.telemetry_labels
+    assert tuple(values) == labels + ('tau_u_law', 'tau_q_law', 'tau_r_law', 'mode')
+    np.testing.assert_allclose([values[name] for name in labels], telemetry, rtol=1e-9,
+                               atol=1e-9)
+    np.testing.assert_allclose([values['tau_u_law'], values['tau_q_law'], values['tau_r_law']],
+                               tau, rtol=1e-9, atol=1e-9)
+    assert values['mode'] == 1.0                         # core.safety.MODES[1] = 'active'
 
 
 def _plant_with_probe_peers(ros, ros_params):

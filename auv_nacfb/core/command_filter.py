@@ -30,6 +30,7 @@ from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.core.validate import Param, declare
 
 INF = math.inf
+_OTHER_DT_CACHE = 64   # discretisations of other step lengths kept (realtime jitter)
 
 #: Magnitude limits of the virtual commands (``<controller>.filter`` / ``.limits``).
 COMMAND_LIMIT_PARAMETERS = declare(
@@ -101,15 +102,7 @@ class CommandFilter:
     def __init__(self, spec: FilterSpec, dt: float) -> None:
         self.spec = spec
         self.dt = dt
-        n = len(spec.omega_n)
-        self._phi = np.empty((n, 2, 2))
-        self._gamma = np.empty((n, 2))
-        for i, (wn, zeta) in enumerate(zip(spec.omega_n, spec.zeta, strict=True)):
-            a = np.array(((0.0, 1.0, 0.0), (-wn * wn, -2.0 * zeta * wn, wn * wn),
-                          (0.0, 0.0, 0.0)))
-            m = expm(a * dt)  # augmented matrix: [Phi Gamma; 0 1]
-            self._phi[i] = m[:2, :2]
-            self._gamma[i] = m[:2, 2]
+        self._phi, self._gamma = self._linear_coefficients(dt)
         self._decay = np.exp(-2.0 * spec.zeta * spec.omega_n * dt)
         self._rate_gain = spec.omega_n / (2.0 * spec.zeta)
         # plain-float copies for the scalar hot path
@@ -121,6 +114,38 @@ class CommandFilter:
         self._lower = spec.lower.astype(float).tolist()
         self._upper = spec.upper.astype(float).tolist()
         self._two_zw = (2.0 * spec.zeta * spec.omega_n).tolist()
+        self._other_dt: dict[float, tuple[list, list, list]] = {}
+
+    def _linear_coefficients(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Phi (n, 2, 2) and Gamma (n, 2) of the exact zero-order-hold step of ``dt`` s."""
+        spec = self.spec
+        n = len(spec.omega_n)
+        phi = np.empty((n, 2, 2))
+        gamma = np.empty((n, 2))
+        for i, (wn, zeta) in enumerate(zip(spec.omega_n, spec.zeta, strict=True)):
+            a = np.array(((0.0, 1.0, 0.0), (-wn * wn, -2.0 * zeta * wn, wn * wn),
+                          (0.0, 0.0, 0.0)))
+            m = expm(a * dt)  # augmented matrix: [Phi Gamma; 0 1]
+            phi[i] = m[:2, :2]
+            gamma[i] = m[:2, 2]
+        return phi, gamma
+
+    def _coefficients(self, dt: float | None) -> tuple[float, list, list, list]:
+        """(dt, Phi, Gamma, rate-limit decay) as lists for a step of ``dt`` (None: ``self.dt``).
+
+        The fixed step uses the coefficients computed once; another ``dt`` (a realtime step
+        of the measured elapsed time) is discretised exactly too, cached per value.
+        """
+        if dt is None or dt == self.dt:
+            return self.dt, self._phi_l, self._gamma_l, self._decay_l
+        cached = self._other_dt.get(dt)
+        if cached is None:
+            if len(self._other_dt) >= _OTHER_DT_CACHE:
+                self._other_dt.clear()
+            phi, gamma = self._linear_coefficients(dt)
+            decay = np.exp(-2.0 * self.spec.zeta * self.spec.omega_n * dt)
+            cached = self._other_dt[dt] = (phi.tolist(), gamma.tolist(), decay.tolist())
+        return (dt, *cached)
 
     def initial_state(self, value: np.ndarray) -> list[list[float]]:
         """Filter state at rest on ``value`` (clipped to the magnitude limits)."""
@@ -144,11 +169,13 @@ class CommandFilter:
             accel.append(self._two_zw[i] * (rate_cmd - xd))
         return value, rate, accel
 
-    def step(self, state: list, command: list) -> list:
-        """Filter state [[x_cf, x_cf_dot], ...] after one step of ``dt`` with ``command`` held.
+    def step(self, state: list, command: list, dt: float | None = None) -> list:
+        """Filter state [[x_cf, x_cf_dot], ...] after one step with ``command`` held.
 
-        A new list; ``state`` is not modified.
+        The step is the filter's ``dt`` (None, or the same value: bit for bit the fixed
+        step) or another ``dt`` > 0 (s). A new list; ``state`` is not modified.
         """
+        dt, phi_l, gamma_l, decay_l = self._coefficients(dt)
         out = []
         for i, ((x, xd), xc) in enumerate(zip(state, command, strict=True)):
             target = min(max(xc, self._lower[i]), self._upper[i])
@@ -157,12 +184,12 @@ class CommandFilter:
             if abs(desired) > limit:  # on the rate limit: exact solution of that mode
                 rate = math.copysign(limit, desired)
                 gap = xd - rate
-                decay = self._decay_l[i]
-                out.append([x + rate * self.dt + gap * (1.0 - decay) / self._two_zw[i],
+                decay = decay_l[i]
+                out.append([x + rate * dt + gap * (1.0 - decay) / self._two_zw[i],
                             rate + gap * decay])
             else:  # linear filter: exact zero-order-hold discretisation
-                (p00, p01), (p10, p11) = self._phi_l[i]
-                g0, g1 = self._gamma_l[i]
+                (p00, p01), (p10, p11) = phi_l[i]
+                g0, g1 = gamma_l[i]
                 out.append([p00 * x + p01 * xd + g0 * target, p10 * x + p11 * xd + g1 * target])
         return out
 

@@ -276,6 +276,25 @@ class RateLimiter:
         """Start limiting from the wrench last applied to the vehicle."""
         self.last = [float(v) for v in applied]
 
+    def window(self, elapsed: float) -> tuple[list[float], list[float]] | None:
+        """Return the (lower, upper) a command may take after ``elapsed`` s, None if inactive.
+
+        Within ``[-tau_max, tau_max]``: what the controller's anti-windup must not wind
+        against (``Controller.step(..., limits=...)``).
+        """
+        if self.last is None:
+            return None
+        lower, upper = [], []
+        for last, limit in zip(self.last, self.tau_max, strict=True):
+            step = self.rate * 2.0 * limit * max(elapsed, 0.0)
+            lower.append(max(last - step, -limit))
+            upper.append(min(last + step, limit))
+        return lower, upper
+
+    def stop(self) -> None:
+        """Stop limiting (the node left the loop: safe or fault)."""
+        self.last = None
+
     def limit(self, wanted: Sequence[float], elapsed: float) -> list[float]:
         """Return ``wanted`` rate-limited from the last output over ``elapsed`` seconds."""
         if self.last is None:

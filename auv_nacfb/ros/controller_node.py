@@ -4,7 +4,9 @@ It pairs ``/auv/odom`` and ``/auv/path_error`` by stamp (the path error carries 
 ``data[0]``; a pair matches within :data:`PAIR_TOLERANCE_NS`, which only matters for
 wall-clock stamps, whose seconds are not exact in a double), makes one ``controller.step``
 per pair and publishes ``/auv/wrench_cmd`` with the odometry's stamp and
-``/auv/controller/state`` (labels ``t`` + ``controller.telemetry_labels``).
+``/auv/controller/state`` (labels ``t`` + ``controller.telemetry_labels`` +
+:data:`NODE_TELEMETRY`: the law's unsaturated tau and the mode, an index into
+``core.safety.MODES``).
 
 Parameter ``controller_type`` (nacfb | smc | backstepping, default ``""`` = the config's
 ``controller.type``) chooses the controller. The gains of the active controller,
@@ -12,39 +14,83 @@ Parameter ``controller_type`` (nacfb | smc | backstepping, default ``""`` = the 
 runtime: the new controller is built after validation and replaces the old one before the
 next step; its state (filters, weights, integrals) carries over.
 
-An odometry with the last answered stamp (the plant re-publishes a step whose inputs went
-missing) is answered with the same two messages again (``repeated``).
+Safety (docs/safety.md; ``safety.*`` parameters):
 
-Counters: ``stale`` (a message older than the last answered stamp), ``unanswered``
-(a state superseded before its partner arrived: in realtime these are deadline misses; in
-lockstep there are none) and ``malformed`` (a path error with other labels).
+* **Boundary.** Each input goes through ``ros.inputs.Input`` (frame ids, finite values, unit
+  quaternion, plausibility envelope, stamp order; the future check in realtime only, as
+  lockstep stamps count simulated time from 0): a refused message never reaches the
+  controller; it is counted by cause and logged (throttled). An odometry with the last
+  answered stamp and the same content (the plant re-publishes a step whose inputs went
+  missing) is answered with the same two messages again (``repeated``); the same stamp
+  with other content is refused (``stamp_duplicate``).
+* **Outputs.** ``/auv/wrench_cmd`` is the law clipped to the vehicle's actuator limits
+  (``core.safety.bounded_command``) and, after a (re)start, rate-limited; the controllers'
+  anti-windup knows both (``Controller.step(..., limits=...)``), so the batch run and the
+  node run one law. A non-finite value in the controller's state, tau or telemetry puts
+  the node in mode ``fault``: one ERROR line, the safe command (zero wrench) for every
+  later step, until the node is restarted.
+* **Watchdog** (realtime only; in lockstep the plant owns time and its step timeouts
+  handle a lost input): without a valid odometry + path error pair for
+  ``safety.input_timeout`` the node enters mode ``safe`` and publishes the safe command,
+  stamped with the node clock, every ``sim.dt`` on a steady-clock timer; one WARN on entry,
+  one INFO when the inputs return.
+* **Bumpless (re)start.** The controller integrates over the elapsed time between the
+  stamps it answers (capped at ``safety.max_elapsed``; exactly ``sim.dt`` is the
+  fixed-period arithmetic). A controller started while ``/auv/wrench_applied`` is being
+  published (the plant runs already), or re-entering from ``safe``, starts from the
+  measured state and the last applied wrench (``initial_state(..., applied=...)``) and
+  rate-limits its command from that wrench (``safety.restart_rate_limit``) until the limit
+  no longer binds. Started mid-run in lockstep (a first stamp > 0) it waits for a
+  ``wrench_applied`` (the plant's step timeout publishes one) before it answers; in
+  realtime it waits up to ``safety.input_timeout`` for one. A fresh lockstep run (t = 0,
+  nothing applied yet) is the batch run.
+* **Diagnostics** on ``/diagnostics`` (``ros.diagnostics.Reporter``): OK when active, WARN
+  when starting or safe, ERROR in fault, at once on a change of mode.
+
+Counters (diagnostics, and the exit log line): ``answered``, ``repeated``, ``stale`` (a
+path error older than the last answered stamp), ``unanswered`` (a state superseded before
+its partner arrived: in realtime these are deadline misses; in lockstep there are none),
+``deferred`` (pairs not answered while waiting for the applied wrench), ``safe_entries``,
+``safe_commands``, ``saturated_steps``, ``rate_limited_steps`` and ``refused_<cause>``.
+Stopped by SIGINT before the end of the scenario, the node logs ``stopped early at t =
+... s`` (its last answered stamp).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from auv_nacfb.core.controllers import CONTROLLER_TYPES, Controller
+from auv_nacfb.core.controllers.base import first_non_finite
 from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.core.safety import CAUSES, MODES, RateLimiter, RefusalLog, bounded_command
 from auv_nacfb.core.scenario import Scenario
 from auv_nacfb.ros import conversions as conv
 from auv_nacfb.ros import params
+from auv_nacfb.ros.diagnostics import ERROR, OK, WARN, Reporter
+from auv_nacfb.ros.inputs import Input
 
 PAIR_TOLERANCE_NS = 1000   # ns: a double holds wall-clock seconds to ~0.24 us
 MAX_PENDING = 100          # unpaired messages kept per topic
+#: Telemetry the node appends to the controller's: the unsaturated law and the mode index.
+NODE_TELEMETRY = ('tau_u_law', 'tau_q_law', 'tau_r_law', 'mode')
+SAFE_COMMAND = (0.0, 0.0, 0.0)   # the safe command: zero wrench (docs/safety.md)
+_LEVEL = {'starting': WARN, 'active': OK, 'safe': WARN, 'fault': ERROR}
 
 
-def validate(config: dict) -> tuple[Scenario, str, Controller]:
-    """Return the scenario, controller type and controller of ``config`` (or raise ConfigError)."""
+def validate(config: dict) -> tuple[Scenario, str, Controller, params.NodeSettings]:
+    """Return the scenario, controller type, controller and node settings of ``config``."""
     scenario = Scenario.from_config(config)
-    params.NodeSettings.from_config(config)
+    settings = params.NodeSettings.from_config(config)
     kind = config.get('controller_type') or scenario.controller_type
     if kind not in CONTROLLER_TYPES:
         raise ConfigError('controller_type', kind, 'must be "" (controller.type) or one of '
                           + ', '.join(CONTROLLER_TYPES))
-    return scenario, kind, scenario.make_controller(kind)
+    return scenario, kind, scenario.make_controller(kind), settings
 
 
 class ControllerNode(Node):
@@ -54,68 +100,103 @@ class ControllerNode(Node):
 
     def __init__(self) -> None:
         super().__init__(self.NODE_NAME, **params.NODE_OPTIONS)
-        self.scenario, self.kind, self.controller = params.configure(
+        self.scenario, self.kind, self.controller, settings = params.configure(
             self, validate, ('controller_type', 'sim.mode'))
         params.guard_runtime_changes(self, validate, allowed=self.runtime_allowed,
                                      on_accept=self.on_new_gains)
-        self.labels = self.controller.telemetry_labels
+        self.safety = settings.safety
+        self.realtime = settings.mode == 'realtime'
+        sim = self.scenario.sim
+        self.dt = sim.dt
+        self.step_ns = round(sim.dt * conv.NS_PER_S)
+        self.end_ns = (sim.n_steps - 1) * self.step_ns    # lockstep: the last step's stamp
+        self.tau_max = tuple(self.scenario.vehicle.tau_max)
+        self.labels = self.controller.telemetry_labels + NODE_TELEMETRY
         self.pending_controller: Controller | None = None
         self.z: Any = None
         self.odoms: dict[int, list[float]] = {}
-        self.errors: dict[int, list[float]] = {}
-        self.last_ns = -1
-        self.counters = {'answered': 0, 'repeated': 0, 'stale': 0, 'unanswered': 0,
-                         'malformed': 0}
+        self.errors: dict[int, Any] = {}
+        self.last_ns: int | None = None     # stamp of the last answered pair
+        self.first_ns: int | None = None    # stamp of the first answered pair
         self.last_msgs: tuple | None = None
+        self.counters = {'answered': 0, 'repeated': 0, 'stale': 0, 'unanswered': 0,
+                         'deferred': 0, 'safe_entries': 0, 'safe_commands': 0,
+                         'saturated_steps': 0, 'rate_limited_steps': 0}
+        self.mode = 'starting'
+        self.fault_reason = ''
+        self.created = time.monotonic()
+        self.last_pair = self.created         # monotonic time of the last valid pair
+        self.safe_since = 0.0
+        self.waiting_since: float | None = None   # first pair deferred for wrench_applied
+        self.applied: tuple[list[float], float] | None = None   # (tau, monotonic time)
+        self.limiter = RateLimiter(self.safety.restart_rate_limit, self.tau_max)
+        self.refusals = RefusalLog(self.safety.log_throttle)
+        self.inputs = {key: Input(self, key, self.safety, self.refusals,
+                                  check_future=self.realtime)
+                       for key in ('odom', 'path_error', 'wrench_applied')}
         self.cmd_pub = conv.publisher(self, 'wrench_cmd')
         self.state_pub = conv.publisher(self, 'controller_state')
         conv.subscription(self, 'odom', self.on_odom)
         conv.subscription(self, 'path_error', self.on_path_error)
-        self.get_logger().info(f'controller {self.kind}')
+        conv.subscription(self, 'wrench_applied', self.on_wrench_applied)
+        self.reporter = Reporter(self, self.status, self.safety.diagnostics_period)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.watchdog = (self.create_timer(sim.dt, self.on_watchdog, clock=self.steady)
+                         if self.realtime else None)
+        self.get_logger().info(f'controller {self.kind} ({settings.mode})')
+
+    # --- parameters ---------------------------------------------------------------------------
 
     def runtime_allowed(self, name: str) -> bool:
         """Gains of the active controller may change at runtime (not the RBF centres)."""
         return (name.startswith(f'controller.{self.kind}.')
                 and not name.endswith('.rbf_centres'))
 
-    def on_new_gains(self, result: tuple[Scenario, str, Controller]) -> None:
+    def on_new_gains(self, result: tuple) -> None:
         """Keep the controller with the new gains for the next step."""
         self.pending_controller = result[2]
 
+    # --- inputs -------------------------------------------------------------------------------
+
     def on_odom(self, msg) -> None:
-        """Store the state under its stamp; answer if its path error is there."""
-        ns = conv.ns_from_stamp(msg.header.stamp)
-        if ns == self.last_ns and self.last_msgs is not None:
+        """Store the checked state under its stamp; answer if its path error is there."""
+        accepted = self.inputs['odom'].accept(msg)
+        if accepted is None:
+            return
+        if accepted.repeat:
             self.counters['repeated'] += 1
-            self.cmd_pub.publish(self.last_msgs[0])
-            self.state_pub.publish(self.last_msgs[1])
+            if accepted.ns == self.last_ns and self.last_msgs is not None:
+                for pub, message in zip((self.cmd_pub, self.state_pub), self.last_msgs,
+                                        strict=True):
+                    if message is not None:
+                        pub.publish(message)
             return
-        if ns < self.last_ns:
-            self.counters['stale'] += 1
-            return
-        self.odoms[ns] = conv.state_from_odometry(msg)
-        self.try_pair(ns)
+        self.odoms[accepted.ns] = accepted.value
+        self.try_pair(accepted.ns)
 
     def on_path_error(self, msg) -> None:
-        """Store the path error under its stamp (data[0]); answer if its state is there."""
-        try:
-            t, err = conv.path_error_from_message(msg)
-        except ValueError as error:
-            self.counters['malformed'] += 1
-            self.get_logger().warning(f'{conv.topic("path_error").name}: {error}',
-                                      throttle_duration_sec=5.0)
+        """Store the checked path error under its stamp (data[0]); answer if its state is in."""
+        accepted = self.inputs['path_error'].accept(msg)
+        if accepted is None:
             return
-        ns = round(t * conv.NS_PER_S)
-        if self.last_msgs is not None and ns <= self.last_ns + PAIR_TOLERANCE_NS:
-            # a repeat of the answered step (the odometry repeat re-answers) or older
-            self.counters['repeated' if abs(ns - self.last_ns) <= PAIR_TOLERANCE_NS
-                          else 'stale'] += 1
+        ns = accepted.ns
+        if accepted.repeat:   # a repeat of the answered step (the odometry repeat re-answers)
+            self.counters['repeated'] += 1
             return
-        self.errors[ns] = err
+        if self.last_ns is not None and ns <= self.last_ns + PAIR_TOLERANCE_NS:
+            self.counters['stale'] += 1
+            return
+        self.errors[ns] = accepted.value[1]
         self.try_pair(ns)
 
+    def on_wrench_applied(self, msg) -> None:
+        """Keep the last applied wrench: where a (re)start takes over from."""
+        accepted = self.inputs['wrench_applied'].accept(msg)
+        if accepted is not None:
+            self.applied = (accepted.value, time.monotonic())
+
     def try_pair(self, ns: int) -> None:
-        """Step the controller if a state and a path error with stamp ``ns`` are held."""
+        """Answer if a state and a path error with stamp ``ns`` are held."""
         odom_ns = ns if ns in self.odoms else self._near(self.odoms, ns)
         err_ns = ns if ns in self.errors else self._near(self.errors, ns)
         if odom_ns is None or err_ns is None:
@@ -127,10 +208,10 @@ class ControllerNode(Node):
         state = self.odoms.pop(odom_ns)
         err = self.errors.pop(err_ns)
         self.drop_older(odom_ns)
-        self.step(odom_ns, state, err)
+        self.on_pair(odom_ns, state, err)
 
     @staticmethod
-    def _near(pending: dict[int, list[float]], ns: int) -> int | None:
+    def _near(pending: dict[int, Any], ns: int) -> int | None:
         for key in pending:
             if abs(key - ns) <= PAIR_TOLERANCE_NS:
                 return key
@@ -144,26 +225,176 @@ class ControllerNode(Node):
                 if partner:
                     self.counters['unanswered'] += 1
 
-    def step(self, ns: int, state: list[float], err: list[float]) -> None:
-        """One controller step; publish the command and the telemetry stamped ``ns``."""
+    # --- modes --------------------------------------------------------------------------------
+
+    def set_mode(self, mode: str) -> None:
+        """Change the mode and publish the diagnostics at once."""
+        assert mode in MODES
+        self.mode = mode
+        self.reporter.publish_now()
+
+    def fresh_applied(self) -> list[float] | None:
+        """Return the last applied wrench if it is recent (within safety.input_timeout)."""
+        if self.applied is None or time.monotonic() - self.applied[1] > self.safety.input_timeout:
+            return None
+        return self.applied[0]
+
+    def on_pair(self, ns: int, state: list[float], err: Any) -> None:
+        """Answer a valid (odometry, path error) pair as the mode says."""
+        now = time.monotonic()
+        self.last_pair = now
+        if self.mode == 'fault':
+            self.publish_safe(ns)
+            self.last_ns = ns
+            return
+        if self.mode in ('starting', 'safe'):
+            applied = self.fresh_applied()
+            if applied is None and self.mode == 'starting' and self.must_wait(ns, now):
+                self.counters['deferred'] += 1
+                return
+            self.take_over(ns, state, err, applied, now)
+        self.step(ns, state, err)
+
+    def must_wait(self, ns: int, now: float) -> bool:
+        """Return True to wait for an applied wrench (started mid-run), False to start now."""
+        if not self.realtime and ns == 0:
+            return False          # a fresh lockstep run: nothing applied yet, the batch start
+        if self.waiting_since is None:
+            self.waiting_since = now
+            self.get_logger().info(
+                f'first pair at t = {conv.seconds_from_ns(ns):.3f} s: waiting for '
+                f'{conv.topic("wrench_applied").name} to take over from it')
+        return not self.realtime or now - self.waiting_since < self.safety.input_timeout
+
+    def take_over(self, ns: int, state: list[float], err: Any, applied: list[float] | None,
+                  now: float) -> None:
+        """(Re)start the controller from the measured state and the applied wrench."""
+        start = applied
+        if applied is None and (self.realtime or self.mode == 'safe'):
+            start = list(SAFE_COMMAND)   # unknown: from what the node last asked for, or rest
+        self.z = self.controller.initial_state(state, err, applied)
+        if start is not None:
+            self.limiter.start(start)
+        self.last_ns = None          # the first step integrates over sim.dt
+        t = conv.seconds_from_ns(ns)
+        source = ('the applied wrench [' + ', '.join(f'{v:.1f}' for v in start) + ']'
+                  if start is not None else 'rest (fresh run)')
+        if self.mode == 'safe':
+            self.get_logger().info(
+                f'inputs back after {now - self.safe_since:.2f} s: active again at t = '
+                f'{t:.3f} s, from the measured state and {source}, rate-limited')
+        else:
+            self.get_logger().info(f'active at t = {t:.3f} s, from {source}')
+        self.set_mode('active')
+
+    def enter_fault(self, ns: int, reason: str) -> None:
+        """Stop the law for good: one ERROR line, the safe command from now on."""
+        self.fault_reason = reason
+        self.limiter.stop()
+        self.get_logger().error(
+            f'fault at t = {conv.seconds_from_ns(ns):.3f} s: {reason}; publishing the safe '
+            'command (zero wrench) until the node is restarted')
+        self.set_mode('fault')
+        self.publish_safe(ns)
+        self.last_ns = ns
+
+    def publish_safe(self, ns: int) -> None:
+        """Publish the safe command stamped ``ns`` (no telemetry: there is no law)."""
+        msg = conv.wrench_from_tau(SAFE_COMMAND, ns)
+        self.cmd_pub.publish(msg)
+        self.last_msgs = (msg, None)
+        self.counters['safe_commands'] += 1
+
+    def on_watchdog(self) -> None:
+        """Realtime: no valid pair for safety.input_timeout -> the safe command every dt."""
+        silent = time.monotonic() - self.last_pair
+        if silent <= self.safety.input_timeout:
+            return
+        if self.mode in ('starting', 'active'):
+            self.counters['safe_entries'] += 1
+            self.safe_since = self.last_pair
+            self.limiter.stop()
+            self.waiting_since = None
+            self.get_logger().warning(
+                f'safe: no valid odometry and path error for {silent:.2f} s '
+                f'(safety.input_timeout = {self.safety.input_timeout:g} s); publishing the '
+                f'safe command (zero wrench) every {self.dt:g} s until they return')
+            self.set_mode('safe')
+        self.publish_safe(self.get_clock().now().nanoseconds)
+
+    # --- the step -----------------------------------------------------------------------------
+
+    def step(self, ns: int, state: list[float], err: Any) -> None:
+        """One controller step; publish the bounded command and the telemetry stamped ``ns``."""
         if self.pending_controller is not None:
             self.controller = self.pending_controller
             self.pending_controller = None
             self.get_logger().info(f'new {self.kind} gains from t = '
                                    f'{conv.seconds_from_ns(ns):.3f} s')
-        if self.z is None:
-            self.z = self.controller.initial_state(state, err)
-        self.z, tau, telemetry = self.controller.step(self.z, state, err)
+        elapsed_ns = self.step_ns if self.last_ns is None else ns - self.last_ns
+        # exactly one period: the fixed-period arithmetic (lockstep = the batch run, bit for bit)
+        dt = None if elapsed_ns == self.step_ns else min(
+            conv.seconds_from_ns(elapsed_ns), self.safety.max_elapsed)
+        elapsed = self.dt if dt is None else dt
+        limits = self.limiter.window(elapsed)
+        try:
+            z, tau, telemetry = self.controller.step(self.z, state, err, dt, limits)
+            bad = first_non_finite(z, tau, telemetry)
+        except (ArithmeticError, ValueError) as error:
+            bad = f'{type(error).__name__}: {error}'
+        if bad is not None:
+            self.enter_fault(ns, f'non-finite controller output ({bad})')
+            return
+        command, clipped = bounded_command(tau.tolist(), self.tau_max)
+        if self.limiter.active:
+            self.counters['rate_limited_steps'] += 1
+            command = self.limiter.limit(command, elapsed)
+        self.counters['saturated_steps'] += int(clipped)
+        self.z = z
         self.last_ns = ns
-        self.last_msgs = (conv.wrench_from_tau(tau, ns),
-                          conv.telemetry_message(self.labels, ns, telemetry))
+        if self.first_ns is None:
+            self.first_ns = ns
+        self.last_msgs = (conv.wrench_from_tau(command, ns),
+                          conv.telemetry_message(self.labels, ns, [
+                              *telemetry.tolist(), *tau.tolist(),
+                              float(MODES.index(self.mode))]))
         self.cmd_pub.publish(self.last_msgs[0])
         self.state_pub.publish(self.last_msgs[1])
         self.counters['answered'] += 1
 
+    # --- diagnostics and exit -----------------------------------------------------------------
+
+    def status(self) -> tuple[int, str, dict[str, Any]]:
+        """(level, message, values) of /diagnostics."""
+        silent = time.monotonic() - self.last_pair
+        if self.mode == 'active':
+            message = 'active'
+        elif self.mode == 'starting':
+            message = ('starting: waiting for /auv/wrench_applied' if self.waiting_since
+                       else 'starting: waiting for odometry and path error')
+        elif self.mode == 'safe':
+            message = f'safe: no valid odometry for {silent:.2f} s'
+        else:
+            message = f'fault: {self.fault_reason} (restart the node)'
+        values: dict[str, Any] = {'mode': self.mode, 'controller': self.kind}
+        values.update(self.counters)
+        values['refused'] = self.refusals.total
+        values.update({f'refused_{cause}': self.refusals.counts[cause] for cause in CAUSES})
+        values['last_answered_t'] = ('' if self.last_ns is None
+                                     else conv.seconds_from_ns(self.last_ns))
+        return _LEVEL[self.mode], message, values
+
     def destroy_node(self) -> None:
-        """Log the counters, then destroy."""
-        params.exit_logger(self).info(', '.join(f'{k} {v}' for k, v in self.counters.items()))
+        """Log the counters (and an early stop), then destroy."""
+        log = params.exit_logger(self)
+        counters = dict(self.counters, refused=self.refusals.total)
+        log.info(f'mode {self.mode}; ' + ', '.join(f'{k} {v}' for k, v in counters.items()))
+        if self.last_ns is not None:
+            end = self.end_ns if not self.realtime else (self.first_ns or 0) + self.end_ns
+            if self.last_ns < end:
+                log.info(f'stopped early at t = {conv.seconds_from_ns(self.last_ns):.3f} s '
+                         f'(last answered stamp; the scenario ends at '
+                         f'{conv.seconds_from_ns(end):.3f} s)')
         super().destroy_node()
 
 

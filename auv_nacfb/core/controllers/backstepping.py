@@ -51,6 +51,7 @@ from auv_nacfb.core.command_filter import COMMAND_LIMIT_PARAMETERS, CommandLimit
 from auv_nacfb.core.controllers.base import (
     COMMON_TELEMETRY,
     Controller,
+    Limits,
     coupling_vectors,
     position_virtual_controls,
 )
@@ -211,14 +212,18 @@ class BacksteppingController(Controller):
         self.nominal = nominal
         self.dt = dt
 
-    def initial_state(self, state: Sequence[float], err: PathErrors
-                      ) -> BacksteppingState:
-        """No dynamic state."""
+    def initial_state(self, state: Sequence[float], err: PathErrors,
+                      applied: Sequence[float] | None = None) -> BacksteppingState:
+        """No dynamic state: nothing to seed from ``applied``, nothing that can wind up."""
         return BacksteppingState()
 
-    def step(self, z: BacksteppingState, state: Sequence[float], err: PathErrors
+    def step(self, z: BacksteppingState, state: Sequence[float], err: PathErrors,
+             dt: float | None = None, limits: Limits | None = None
              ) -> tuple[BacksteppingState, np.ndarray, np.ndarray]:
-        """One control period: eq (14), eq (22) with (40), eqs (24)-(27) without NN/filters."""
+        """One control period: eq (14), eq (22) with (40), eqs (24)-(27) without NN/filters.
+
+        A static law: ``dt`` and ``limits`` change nothing (no state integrates).
+        """
         p = self.params
         n = self.nominal
         lim = p.limits

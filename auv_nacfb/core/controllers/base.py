@@ -8,12 +8,27 @@ explicit value owned by the caller (the in-process loop or the ROS node)::
 
 ``state`` is the measured vehicle state (10 floats) and ``err`` the guidance output of
 ``guidance.path_errors`` (a ``guidance.PathErrors``, read by field name). ``tau`` is the
-commanded [tau_u, tau_q, tau_r].
+commanded [tau_u, tau_q, tau_r]: the control law, unsaturated (the actuator limits are
+applied by whoever applies it; the controller's anti-windup knows them).
+
+Two optional arguments serve a controller node on a real vehicle (docs/safety.md):
+
+* ``step(..., dt=elapsed)`` integrates the controller's own states over the measured
+  elapsed time instead of the fixed period (``dt=None`` or ``dt == controller.dt`` is the
+  fixed-period arithmetic, bit for bit); ``step(..., limits=(lower, upper))`` names the
+  interval the command will actually be applied in (default ``[-tau_max, tau_max]``; a
+  node that rate-limits its command passes the narrower window), so that the anti-windup
+  of the integral and adaptive states stops them winding against it (:func:`winding`).
+* ``initial_state(state, err, applied=tau)`` starts from a wrench already applied to the
+  vehicle (a restart mid-run, a re-entry from the safe state): the integral/adaptive
+  estimates are seeded so that the first command equals ``applied`` where the law allows
+  (bumpless transfer; docs/derivation.md, "Addition A2").
 """
 
 from __future__ import annotations
 
 import abc
+import dataclasses
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -28,6 +43,10 @@ COMMON_TELEMETRY = ('u_c', 'theta_c', 'psi_c', 'q_c', 'r_c', 'u_cf', 'theta_cf',
                     'est_r')
 
 
+#: ``(lower, upper)``: per channel, the interval the command is applied in (N, N m, N m).
+Limits = tuple[Sequence[float], Sequence[float]]
+
+
 class Controller(abc.ABC):
     """A path-following controller for the 5-DOF underactuated AUV."""
 
@@ -35,13 +54,56 @@ class Controller(abc.ABC):
     telemetry_labels: tuple[str, ...] = COMMON_TELEMETRY
 
     @abc.abstractmethod
-    def initial_state(self, state: Sequence[float], err: PathErrors) -> Any:
-        """Return the controller state at t = 0, given the first measurement."""
+    def initial_state(self, state: Sequence[float], err: PathErrors,
+                      applied: Sequence[float] | None = None) -> Any:
+        """Return the controller state at the first measurement.
+
+        ``applied`` (N, N m, N m): the wrench the vehicle is applying already (bumpless
+        transfer); None for a fresh start (t = 0, nothing applied).
+        """
 
     @abc.abstractmethod
-    def step(self, z: Any, state: Sequence[float], err: PathErrors
-             ) -> tuple[Any, np.ndarray, np.ndarray]:
-        """(next state, commanded tau (3,), telemetry (len(telemetry_labels),))."""
+    def step(self, z: Any, state: Sequence[float], err: PathErrors, dt: float | None = None,
+             limits: Limits | None = None) -> tuple[Any, np.ndarray, np.ndarray]:
+        """(next state, commanded tau (3,), telemetry (len(telemetry_labels),)).
+
+        ``dt``: the time (s) to integrate the controller's states over (None: its period);
+        ``limits``: where the command will be applied (None: +-tau_max of the nominal model).
+        """
+
+
+def winding(tau: Sequence[float], error: Sequence[float], lower: Sequence[float],
+            upper: Sequence[float]) -> list[bool]:
+    """Per channel: tau_k is beyond the interval it is applied in, and k~ pushes it further.
+
+    Every error-driven state of the controllers (the integrals eps_k, the RBF weights W_k
+    and the robust bounds eta_k of NACFB, eps_u of SMC) moves tau_k by -sign(k~) (the law
+    has d tau_k / d eps_k = -m_k chi_ik, ``xi . dW_k = -lambda_w k~ |xi|^2``, d/d eta of the
+    robust term with the sign of -k~). So integrating makes the excess worse exactly when
+    tau_k > upper_k and k~ < 0, or tau_k < lower_k and k~ > 0: the states that would wind
+    up stop their error-driven part then (conditional integration, docs/derivation.md D10).
+    With ``(lower, upper) = (-tau_max, tau_max)`` this is ``|tau_k| > tau_max_k and
+    tau_k k~ < 0``.
+    """
+    return [(t > hi and e < 0.0) or (t < lo and e > 0.0)
+            for t, e, lo, hi in zip(tau, error, lower, upper, strict=True)]
+
+
+def first_non_finite(z: Any, tau: Sequence[float], telemetry: Sequence[float]) -> str | None:
+    """Name the first non-finite value of a step's result (state, tau, telemetry), or None.
+
+    ``z`` is a controller state (a dataclass of floats, lists and arrays, possibly nested).
+    A controller node treats any hit as a fault: it must never publish it (docs/safety.md).
+    """
+    for name, values in (('tau', tau), ('telemetry', telemetry)):
+        bad = np.flatnonzero(~np.isfinite(np.asarray(values, dtype=float)))
+        if bad.size:
+            return f'{name}[{int(bad[0])}] = {np.asarray(values, dtype=float)[bad[0]]!r}'
+    for field in dataclasses.fields(z) if dataclasses.is_dataclass(z) else ():
+        value = np.asarray(getattr(z, field.name), dtype=float)
+        if not np.all(np.isfinite(value)):
+            return f'state.{field.name} has a non-finite value'
+    return None
 
 
 def position_virtual_controls(s: float, e: float, h: float, u_r: float, sigma_1: float,

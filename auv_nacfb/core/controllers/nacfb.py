@@ -22,6 +22,7 @@ docs/derivation.md.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -33,11 +34,13 @@ from auv_nacfb.core.command_filter import FILTER_PARAMETERS, FilterConfig
 from auv_nacfb.core.controllers.base import (
     COMMON_TELEMETRY,
     Controller,
+    Limits,
     coupling_vectors,
     lyapunov_weight,
     position_virtual_controls,
     scheduled_gains,
     target_velocity_body,
+    winding,
 )
 from auv_nacfb.core.guidance import PathErrors, wrap_angle
 from auv_nacfb.core.rbf import TANH_BOUND, RBFBank, RBFNetwork, adapt_bound, adapt_weights
@@ -144,27 +147,45 @@ class NacfbController(Controller):
                                  RBFNetwork(centres, widths, 4)))
         self._mass = (nominal.m11, nominal.m55, nominal.m66)
         self._tau_max = tuple(nominal.tau_max)
+        self._limits = (tuple(-v for v in self._tau_max), self._tau_max)
         self._lambda_w = np.array(params.lambda_w)[:, None]
         self._delta = np.array(params.delta)[:, None]
 
-    def initial_state(self, state: Sequence[float], err: PathErrors) -> NacfbState:
+    def initial_state(self, state: Sequence[float], err: PathErrors,
+                      applied: Sequence[float] | None = None) -> NacfbState:
         """Bumpless start: filters at rest on the measured u, theta_e, psi_e, q, r.
 
-        Compensations, integrals and weights start at zero and the robust bounds at eta_0.
+        Compensations and weights start at zero and the robust bounds at eta_0; the
+        integrals at zero, or, given the wrench ``applied`` already (a restart mid-run),
+        at the values that make the first command equal it: tau_k is affine in eps_k with
+        slope -m_k chi_ik, so eps_k = (tau_k(0) - applied_k) / (m_k chi_ik) (a channel with
+        chi_ik = 0 keeps eps_k = 0; docs/derivation.md, A2).
         """
         p = self.params
         k = len(p.rbf_centres)
-        return NacfbState(
+        z = NacfbState(
             filter1=self.filter1.initial_state(np.array((state[5], err.theta_e, err.psi_e))),
             filter2=self.filter2.initial_state(np.array((state[8], state[9]))),
             alpha=np.zeros(5), integral=np.zeros(3), weights=np.zeros((3, k)),
             eta=np.array(p.eta0, dtype=float))
+        if applied is None:
+            return z
+        _, tau, _ = self.step(z, state, err)
+        integral = [(tau[i] - float(applied[i])) / (self._mass[i] * p.chi_int[i])
+                    if p.chi_int[i] > 0.0 else 0.0 for i in range(3)]
+        return dataclasses.replace(z, integral=np.array(integral))
 
-    def step(self, z: NacfbState, state: Sequence[float], err: PathErrors
+    def step(self, z: NacfbState, state: Sequence[float], err: PathErrors,
+             dt: float | None = None, limits: Limits | None = None
              ) -> tuple[NacfbState, np.ndarray, np.ndarray]:
-        """One control period: eqs (14), (16), (22), (25)-(27), (31), (35), (40), (41)."""
+        """One control period: eqs (14), (16), (22), (25)-(27), (31), (35), (40), (41).
+
+        ``dt`` (s): the time the states are integrated over (None: the period); ``limits``:
+        the interval the command is applied in (None: +-tau_max), for the anti-windup.
+        """
         p = self.params
-        dt = self.dt
+        filter_dt = None if dt is None or dt == self.dt else dt
+        dt = self.dt if filter_dt is None else filter_dt
         theta, u, v, w, q, r = state[3], state[5], state[6], state[7], state[8], state[9]
         s, e, h, theta_e, psi_e = err.s, err.e, err.h, err.theta_e, err.psi_e
         theta_f_dot, psi_f_dot, u_r = err.theta_f_dot, err.psi_f_dot, err.u_r
@@ -208,18 +229,21 @@ class NacfbController(Controller):
             tau[k] = (-self._mass[k] * (p.chi_vel[k] * ek + p.chi_int[k] * integral[k]
                                         + robust[k])
                       + estimate[k] - eta[k] * math.tanh(TANH_BOUND * eta[k] * ek / p.mu[k]))
-        err_col = np.array(err_vel)[:, None]
+        # --- anti-windup (D10): no error-driven integration against the applied limits
+        d_integral = list(err_vel)
+        adapt_error = list(err_vel)
+        if p.anti_windup:
+            lower, upper = limits if limits is not None else self._limits
+            for k, wound in enumerate(winding(tau, err_vel, lower, upper)):
+                if wound:   # eps_k, W_k and eta_k would push tau_k further out: hold them
+                    d_integral[k] = 0.0
+                    adapt_error[k] = 0.0
+        err_col = np.array(adapt_error)[:, None]
         d_weights = adapt_weights(z.weights, xi, err_col, self._lambda_w, self._delta)
-        d_eta = [adapt_bound(eta[k], err_vel[k], p.lambda_eta[k], p.kappa[k], p.eta0[k])
+        d_eta = [adapt_bound(eta[k], adapt_error[k], p.lambda_eta[k], p.kappa[k], p.eta0[k])
                  for k in range(3)]
 
         # --- integrate the controller's own states over the period (inputs held)
-        d_integral = list(err_vel)
-        if p.anti_windup:  # conditional integration: no winding against a saturated actuator
-            for k in range(3):
-                # d tau / d eps = -m chi_i: integrating grows |tau| when tau and u~ differ in sign
-                if abs(tau[k]) > self._tau_max[k] and tau[k] * d_integral[k] < 0.0:
-                    d_integral[k] = 0.0
         # eq (31): position compensation, driven by the stage-1 filtering errors and the
         # attitude compensation; eq (35): attitude compensation, driven by stage-2 errors.
         g_c = target_velocity_body(theta_c, psi_c, u_r)
@@ -236,8 +260,8 @@ class NacfbController(Controller):
         d_alpha = np.array((da_s, da_e, da_h, da_theta, da_psi))
 
         z_next = NacfbState(
-            filter1=self.filter1.step(z.filter1, cmd1),
-            filter2=self.filter2.step(z.filter2, cmd2),
+            filter1=self.filter1.step(z.filter1, cmd1, filter_dt),
+            filter2=self.filter2.step(z.filter2, cmd2, filter_dt),
             alpha=z.alpha + dt * d_alpha,
             integral=z.integral + dt * np.array(d_integral),
             weights=z.weights + dt * d_weights,

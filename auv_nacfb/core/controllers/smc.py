@@ -41,6 +41,7 @@ The controller knows the nominal model of :meth:`auv_nacfb.core.vehicle.VehicleP
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -52,10 +53,16 @@ from auv_nacfb.core.command_filter import FILTER_PARAMETERS, FilterConfig
 from auv_nacfb.core.controllers.base import (
     COMMON_TELEMETRY,
     Controller,
+    Limits,
     position_virtual_controls,
+    winding,
 )
 from auv_nacfb.core.guidance import PathErrors, wrap_angle
 from auv_nacfb.core.vehicle import VehicleParams, unknown_dynamics
+
+#: |eps_u| bound of the bumpless seed (m: 1000 m of integrated surge error is no start).
+SEED_INTEGRAL_LIMIT = 1000.0
+SEED_ITERATIONS = 60   # bisection steps: 2000 m / 2^60, far below rounding
 
 _OWN_PARAMETERS = cv.declare(
     cv.Param('sigma', 'double[]', '1/s, 1/m, 1/m', 'sigma_1..3 of eq (14)', length=3,
@@ -171,19 +178,52 @@ class SmcController(Controller):
         self.dt = dt
         self.filter1 = params.filter.stage1(dt)
         self._tau_max = tuple(nominal.tau_max)
+        self._limits = (tuple(-v for v in self._tau_max), self._tau_max)
         self._q_max, self._r_max = params.filter.rate_limits
 
-    def initial_state(self, state: Sequence[float], err: PathErrors) -> SmcState:
-        """Command filter at rest on the first commands; integral zero."""
+    def initial_state(self, state: Sequence[float], err: PathErrors,
+                      applied: Sequence[float] | None = None) -> SmcState:
+        """Command filter at rest on the first commands; integral zero.
+
+        Given the wrench ``applied`` already (a restart mid-run), eps_u starts at the value
+        that makes the first tau_u equal applied_u (bumpless transfer): tau_u decreases
+        strictly in eps_u (reaching law and boundary layer, for lambda_u > 0), so it is found
+        by bisection, clipped to :data:`SEED_INTEGRAL_LIMIT`. tau_q and tau_r have no state
+        to seed (the caller's rate limit takes them from the applied wrench).
+        """
         s, e, h, u_r = err.s, err.e, err.h, err.u_r
         cmd = position_virtual_controls(s, e, h, u_r, *self.params.sigma)
-        return SmcState(filter1=self.filter1.initial_state(np.array(cmd)),
-                        integral_u=0.0)
+        z = SmcState(filter1=self.filter1.initial_state(np.array(cmd)), integral_u=0.0)
+        if applied is None or self.params.lambda_u == 0.0:
+            return z
+        target = float(applied[0])
 
-    def step(self, z: SmcState, state: Sequence[float], err: PathErrors
+        def excess(integral: float) -> float:
+            _, tau, _ = self.step(dataclasses.replace(z, integral_u=integral), state, err)
+            return float(tau[0]) - target
+
+        low, high = -SEED_INTEGRAL_LIMIT, SEED_INTEGRAL_LIMIT
+        if excess(high) >= 0.0 or excess(low) <= 0.0:   # out of reach: the nearer end
+            return dataclasses.replace(z, integral_u=high if excess(high) >= 0.0 else low)
+        for _ in range(SEED_ITERATIONS):
+            mid = 0.5 * (low + high)
+            if excess(mid) > 0.0:
+                low = mid
+            else:
+                high = mid
+        return dataclasses.replace(z, integral_u=0.5 * (low + high))
+
+    def step(self, z: SmcState, state: Sequence[float], err: PathErrors,
+             dt: float | None = None, limits: Limits | None = None
              ) -> tuple[SmcState, np.ndarray, np.ndarray]:
-        """One control period: eq (14), the command filter (16), surfaces, eq (4) nominal."""
+        """One control period: eq (14), the command filter (16), surfaces, eq (4) nominal.
+
+        ``dt`` (s): the time eps_u and the filter advance over (None: the period);
+        ``limits``: the interval the command is applied in (None: +-tau_max).
+        """
         p = self.params
+        filter_dt = None if dt is None or dt == self.dt else dt
+        dt = self.dt if filter_dt is None else filter_dt
         n = self.nominal
         theta, u, v, w, q, r = state[3], state[5], state[6], state[7], state[8], state[9]
         s, e, h, theta_e, psi_e = err.s, err.e, err.h, err.theta_e, err.psi_e
@@ -248,12 +288,14 @@ class SmcController(Controller):
             tau[k] = tau_eq[k] - mass[k] * p.reaching_gain[k] * surfaces[k] + switching[k]
 
         d_integral = u_t
-        # conditional integration: no winding up while tau_u saturates in the same direction
-        # (d tau_u / d eps_u < 0, so integrating grows |tau_u| when tau_u and u~ differ in sign)
-        if p.anti_windup and abs(tau[0]) > self._tau_max[0] and tau[0] * u_t < 0.0:
-            d_integral = 0.0
-        z_next = SmcState(filter1=self.filter1.step(z.filter1, cmd1),
-                          integral_u=z.integral_u + self.dt * d_integral)
+        # conditional integration: no winding up while tau_u is beyond the interval it is
+        # applied in and integrating would push it further (d tau_u / d eps_u < 0)
+        if p.anti_windup:
+            lower, upper = limits if limits is not None else self._limits
+            if winding(tau[:1], (u_t,), lower[:1], upper[:1])[0]:
+                d_integral = 0.0
+        z_next = SmcState(filter1=self.filter1.step(z.filter1, cmd1, filter_dt),
+                          integral_u=z.integral_u + dt * d_integral)
         telemetry = np.array((
             u_c, theta_c, psi_c, q_c, r_c, u_d, theta_cf, psi_cf, q_c, r_c,
             u_d_dot, q_dot_eq, r_dot_eq, est[0], est[1], est[2],
