@@ -98,7 +98,7 @@ def first_non_finite(z: Any, tau: Sequence[float], telemetry: Sequence[float]) -
     for name, values in (('tau', tau), ('telemetry', telemetry)):
         bad = np.flatnonzero(~np.isfinite(np.asarray(values, dtype=float)))
         if bad.size:
-            return f'{name}[{int(bad[0])}] = {np.asarray(values, dtype=float)[bad[0]]!r}'
+            return f'{name}[{int(bad[0])}] = {float(np.asarray(values, dtype=float)[bad[0]])!r}'
     for field in dataclasses.fields(z) if dataclasses.is_dataclass(z) else ():
         value = np.asarray(getattr(z, field.name), dtype=float)
         if not np.all(np.isfinite(value)):
