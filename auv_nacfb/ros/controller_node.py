@@ -33,7 +33,9 @@ Safety (docs/safety.md; ``safety.*`` parameters):
   handle a lost input): without a valid odometry + path error pair for
   ``safety.input_timeout`` the node enters mode ``safe`` and publishes the safe command,
   stamped with the node clock, every ``sim.dt`` on a steady-clock timer; one WARN on entry,
-  one INFO when the inputs return.
+  one INFO when the inputs return. Before its first pair (mode ``starting``) the node
+  publishes nothing: it has not taken control, and a driver applies its own command
+  timeout (a restarted controller must not overwrite the applied wrench it takes over).
 * **Bumpless (re)start.** The controller integrates over the elapsed time between the
   stamps it answers (capped at ``safety.max_elapsed``; exactly ``sim.dt`` is the
   fixed-period arithmetic). A controller started while ``/auv/wrench_applied`` is being
@@ -308,9 +310,9 @@ class ControllerNode(Node):
     def on_watchdog(self) -> None:
         """Realtime: no valid pair for safety.input_timeout -> the safe command every dt."""
         silent = time.monotonic() - self.last_pair
-        if silent <= self.safety.input_timeout:
-            return
-        if self.mode in ('starting', 'active'):
+        if self.mode == 'starting' or silent <= self.safety.input_timeout:
+            return   # before its first pair the node has not taken control: it stays silent
+        if self.mode == 'active':
             self.counters['safe_entries'] += 1
             self.safe_since = self.last_pair
             self.limiter.stop()
