@@ -111,7 +111,7 @@ def test_nacfb_integral_weights_and_bounds_do_not_wind_up_against_saturation():
     z_aw, taus, tau_max = stuck_run('nacfb', True)
     z_no, _, _ = stuck_run('nacfb', False)
     assert np.all(taus[50:, 0] > tau_max[0])          # really saturated the whole time
-    # with: the surge states stop where saturation began (eps_u: 0.07 m s) ...
+    # with: the surge states stop where saturation began (eps_u: -0.004 m) ...
     assert abs(z_aw.integral[0]) < 0.2
     assert np.abs(z_aw.weights[0]).max() < 0.5
     assert z_aw.eta[0] < 10.0
