@@ -36,7 +36,7 @@ from auv_nacfb.core.integrate import rk4_step
 from auv_nacfb.core.scenario import Scenario
 from auv_nacfb.core.vehicle import derivatives, saturate
 from auv_nacfb.ros import conversions as conv
-from auv_nacfb.ros import params
+from auv_nacfb.ros import latency, params
 
 #: Progress lines the plant logs over a run (one every tenth of the scenario).
 PROGRESS_LINES = 10
@@ -92,6 +92,7 @@ class PlantSim(Node):
         self.last_sent = 0.0
         self.resend_after = min(RESEND_AFTER, self.settings.step_timeout / 2.0)
         self.step_timer = None
+        self.latency = latency.recorder_from_environment()   # bench_realtime samples
         self.startup_timer = self.create_timer(STARTUP_POLL, self.on_startup_poll,
                                                clock=self.steady)
 
@@ -146,6 +147,7 @@ class PlantSim(Node):
     def on_wrench_cmd(self, msg) -> None:
         """Store the command for the current step (lockstep: only if stamped t_k)."""
         ns = conv.ns_from_stamp(msg.header.stamp)
+        self.latency.received(ns)
         if not self.running or (self.lockstep and ns != self.state_ns):
             self.counters['stale_wrench_cmd'] += 1
             return
@@ -197,6 +199,7 @@ class PlantSim(Node):
         """Realtime: one step with the latest inputs, whatever their stamps."""
         if not self.running:
             return
+        self.latency.tick(self.latest_tau_ns == self.state_ns)
         if self.latest_tau_ns != self.state_ns:
             self.counters['deadline_misses'] += 1
         tau = self.tau if self.tau is not None else self.hold_tau
@@ -217,7 +220,9 @@ class PlantSim(Node):
         """Publish /clock (lockstep) and /auv/odom of the current step (again on a resend)."""
         if self.clock_pub is not None:
             self.clock_pub.publish(conv.clock_message(self.state_ns))
-        self.odom_pub.publish(conv.odometry_from_state(self.state, self.state_ns))
+        msg = conv.odometry_from_state(self.state, self.state_ns)
+        self.latency.published(self.state_ns)
+        self.odom_pub.publish(msg)
         self.last_sent = time.monotonic()
 
     def advance(self, tau: list[float], d: list[float]) -> None:
@@ -261,6 +266,7 @@ class PlantSim(Node):
         self.get_logger().info(
             f'{how}: {steps} steps (t = {self.k * self.scenario.sim.dt:.3f} s) in '
             f'{wall:.2f} s wall{rate}; {counters}')
+        self.latency.write(self.step_ns)
         for pub in (self.odom_pub, self.applied_pub, self.clock_pub):
             if pub is not None:
                 pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
