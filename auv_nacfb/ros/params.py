@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import array
 import math
+import os
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -52,9 +53,11 @@ from rclpy.exceptions import (
     InvalidParameterTypeException,
     InvalidParameterValueException,
 )
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 
 from auv_nacfb.config import unflatten
 from auv_nacfb.core import validate as cv
@@ -289,6 +292,39 @@ class NodeSettings:
         return cls(**cv.read_section(SIM_NODE_PARAMETERS, cv.section(config, 'sim'), 'sim'))
 
 
+#: Environment variable choosing the executor of the node processes (:func:`make_executor`).
+EXECUTOR_ENV = 'AUV_NACFB_EXECUTOR'
+EXECUTORS = ('events', 'single')
+SPIN_SLICE_S = 1.0   # s (wall), see spin_until_done
+
+
+def make_executor() -> Executor:
+    """Return the executor a node process spins: rclpy's EventsExecutor by default.
+
+    The EventsExecutor dispatches each callback from C++ without rebuilding a wait set per
+    callback, which cuts the per-message overhead of the SingleThreadedExecutor several
+    times (docs/ros_graph.md, realtime). ``AUV_NACFB_EXECUTOR=single`` selects the
+    SingleThreadedExecutor (for comparison; both run the same callbacks in the same order
+    per topic, one at a time).
+    """
+    kind = os.environ.get(EXECUTOR_ENV, 'events') or 'events'
+    if kind not in EXECUTORS:
+        raise ValueError(f'{EXECUTOR_ENV} = {kind!r}: must be one of {", ".join(EXECUTORS)}')
+    return EventsExecutor() if kind == 'events' else SingleThreadedExecutor()
+
+
+def spin_until_done(executor: Executor, future: Future) -> None:
+    """Spin until ``future`` is done or the context is shut down.
+
+    In slices of :data:`SPIN_SLICE_S`: rclpy 9.1.2's EventsExecutor runs no callback in an
+    untimed ``spin()`` or ``spin_until_future_complete`` (it busy-waits); with a timeout
+    it works. SIGINT / SIGTERM still raise KeyboardInterrupt /
+    ExternalShutdownException out of the slice.
+    """
+    while not future.done() and executor.context.ok():
+        executor.spin_until_future_complete(future, timeout_sec=SPIN_SLICE_S)
+
+
 def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Init rclpy, build the node, spin it and shut down; return the exit code.
 
@@ -303,13 +339,13 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int
             node = factory()
         except ConfigError:
             return EXIT_BAD_PARAMETERS   # already logged by configure()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         finished = getattr(node, 'finished', None)
         if finished is None:
-            executor.spin()
+            spin_until_done(executor, Future())   # until SIGINT / SIGTERM
             return EXIT_OK
-        executor.spin_until_future_complete(finished)
+        spin_until_done(executor, finished)
         return finished.result() if finished.done() else EXIT_OK
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_OK
