@@ -36,10 +36,12 @@ between two steps; see docs/ros_graph.md).
 from __future__ import annotations
 
 import array
+import gc
 import math
 import os
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -313,6 +315,39 @@ def make_executor() -> Executor:
     return EventsExecutor() if kind == 'events' else SingleThreadedExecutor()
 
 
+#: Environment variable: SCHED_FIFO priority (1-99) of every thread of a node process.
+RT_PRIORITY_ENV = 'AUV_NACFB_RT_PRIORITY'
+
+
+def tune_process() -> None:
+    """Prepare a node process for steady callback latency (call once the node is built).
+
+    * ``gc.freeze()``: the objects of the imports and the node's set-up move to the
+      permanent generation, so the collector no longer walks them; a full collection
+      then takes tens of microseconds instead of tens of milliseconds (measured:
+      docs/ros_graph.md, realtime). Collection itself stays on (no cycles leak).
+    * Opt-in, ``AUV_NACFB_RT_PRIORITY=<1..99>``: every thread of the process (the
+      executor's and the DDS threads; threads started later inherit it) is put in
+      ``SCHED_FIFO`` at that priority. Needs CAP_SYS_NICE (root); never required.
+
+    Raises
+    ------
+    ValueError
+        ``AUV_NACFB_RT_PRIORITY`` is not an integer in 1..99.
+    OSError
+        The scheduler refused the policy (no permission).
+    """
+    gc.freeze()
+    text = os.environ.get(RT_PRIORITY_ENV, '')
+    if not text:
+        return
+    if not text.isdigit() or not 1 <= int(text) <= 99:
+        raise ValueError(f'{RT_PRIORITY_ENV} = {text!r}: must be an integer in 1..99')
+    param = os.sched_param(int(text))
+    for task in Path('/proc/self/task').iterdir():
+        os.sched_setscheduler(int(task.name), os.SCHED_FIFO, param)
+
+
 def spin_until_done(executor: Executor, future: Future) -> None:
     """Spin until ``future`` is done or the context is shut down.
 
@@ -339,6 +374,7 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int
             node = factory()
         except ConfigError:
             return EXIT_BAD_PARAMETERS   # already logged by configure()
+        tune_process()
         executor = make_executor()
         executor.add_node(node)
         finished = getattr(node, 'finished', None)
