@@ -14,7 +14,7 @@ BENCH_ARGS ?=
 # that with this variable. Inherited from another venv's Python it would skip our bootstrap.
 unexport _ROS_WHEELS_BOOTSTRAP_COMPLETE
 
-.PHONY: help venv demo test lint bench import-graph clean distclean
+.PHONY: help venv demo test lint bench bench-realtime import-graph clean distclean
 
 help:  ## list the targets
 	@echo 'usage: make <target> [VENV=.venv] [PYTEST_ARGS=...]'
@@ -48,6 +48,9 @@ lint: venv  ## ruff check only
 
 bench: venv  ## run the benchmarks (python -m auv_nacfb.bench $(BENCH_ARGS))
 	$(PY) -m auv_nacfb.bench $(BENCH_ARGS)
+
+bench-realtime: venv  ## realtime graph latency benchmark (python -m auv_nacfb.bench_realtime $(BENCH_ARGS))
+	$(PY) -m auv_nacfb.bench_realtime $(BENCH_ARGS)
 
 import-graph: venv  ## print the package's import graph; rewrite docs/import_graph.{txt,png}
 	$(PY) docs/import_graph.py --write

@@ -133,7 +133,11 @@ def analyse(path: Path) -> dict[str, Any]:
     periods_error = np.abs(np.diff(ticks[:, 1]) - step_ns)
     steps = len(ticks)
     stale = int(steps - ticks[:, 0].sum())
+    answered = [i for i, (stamp, _) in enumerate(published.tolist()) if stamp in first_receipt]
+    # the steps before the first answer: the graph still matching (counted as stale too)
+    first = answered[0] if answered else steps
     return {'steps': steps, 'published': len(published), 'answered': len(latency),
+            'first_answered_step': first,
             'latency_ms': {'p50': _ms(latency, 50), 'p99': _ms(latency, 99),
                            'max': _ms(latency, 100)},
             'stale_steps': stale, 'stale_fraction': stale / steps if steps else float('nan'),
@@ -196,7 +200,8 @@ def _line(label: str, figures: Mapping[str, Any]) -> str:
     lat, tick = figures['latency_ms'], figures['tick_error_ms']
     return (f'  {label:10s} latency p50 {lat["p50"]:6.2f}  p99 {lat["p99"]:6.2f}  '
             f'max {lat["max"]:7.2f} ms | stale {100 * figures["stale_fraction"]:6.2f} % '
-            f'({figures["stale_steps"]}/{figures["steps"]}) | tick error p99 '
+            f'({figures["stale_steps"]}/{figures["steps"]}, first answer at step '
+            f'{figures["first_answered_step"]}) | tick error p99 '
             f'{tick["p99"]:5.2f} max {tick["max"]:6.2f} ms')
 
 
