@@ -42,11 +42,14 @@ between two steps; see docs/ros_graph.md).
 from __future__ import annotations
 
 import array
+import gc
 import math
+import os
 import re
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -60,9 +63,11 @@ from rclpy.exceptions import (
     InvalidParameterTypeException,
     InvalidParameterValueException,
 )
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 
 from auv_nacfb.config import check_unknown_parameters, load_parameter_files, unflatten
 from auv_nacfb.core import validate as cv
@@ -399,6 +404,72 @@ class NodeSettings:
                    safety=SafetySettings.from_config(config))
 
 
+#: Environment variable choosing the executor of the node processes (:func:`make_executor`).
+EXECUTOR_ENV = 'AUV_NACFB_EXECUTOR'
+EXECUTORS = ('events', 'single')
+SPIN_SLICE_S = 1.0   # s (wall), see spin_until_done
+
+
+def make_executor() -> Executor:
+    """Return the executor a node process spins: rclpy's EventsExecutor by default.
+
+    The EventsExecutor dispatches each callback from C++ without rebuilding a wait set per
+    callback, which cuts the per-message overhead of the SingleThreadedExecutor several
+    times (docs/ros_graph.md, realtime). ``AUV_NACFB_EXECUTOR=single`` selects the
+    SingleThreadedExecutor (for comparison; both run the same callbacks in the same order
+    per topic, one at a time).
+    """
+    kind = os.environ.get(EXECUTOR_ENV, 'events') or 'events'
+    if kind not in EXECUTORS:
+        raise ValueError(f'{EXECUTOR_ENV} = {kind!r}: must be one of {", ".join(EXECUTORS)}')
+    return EventsExecutor() if kind == 'events' else SingleThreadedExecutor()
+
+
+#: Environment variable: SCHED_FIFO priority (1-99) of every thread of a node process.
+RT_PRIORITY_ENV = 'AUV_NACFB_RT_PRIORITY'
+
+
+def tune_process() -> None:
+    """Prepare a node process for steady callback latency (call once the node is built).
+
+    * ``gc.freeze()``: the objects of the imports and the node's set-up move to the
+      permanent generation, so the collector no longer walks them; a full collection
+      then takes tens of microseconds instead of tens of milliseconds (measured:
+      docs/ros_graph.md, realtime). Collection itself stays on (no cycles leak).
+    * Opt-in, ``AUV_NACFB_RT_PRIORITY=<1..99>``: every thread of the process (the
+      executor's and the DDS threads; threads started later inherit it) is put in
+      ``SCHED_FIFO`` at that priority. Needs CAP_SYS_NICE (root); never required.
+
+    Raises
+    ------
+    ValueError
+        ``AUV_NACFB_RT_PRIORITY`` is not an integer in 1..99.
+    OSError
+        The scheduler refused the policy (no permission).
+    """
+    gc.freeze()
+    text = os.environ.get(RT_PRIORITY_ENV, '')
+    if not text:
+        return
+    if not text.isdigit() or not 1 <= int(text) <= 99:
+        raise ValueError(f'{RT_PRIORITY_ENV} = {text!r}: must be an integer in 1..99')
+    param = os.sched_param(int(text))
+    for task in Path('/proc/self/task').iterdir():
+        os.sched_setscheduler(int(task.name), os.SCHED_FIFO, param)
+
+
+def spin_until_done(executor: Executor, future: Future) -> None:
+    """Spin until ``future`` is done or the context is shut down.
+
+    In slices of :data:`SPIN_SLICE_S`: rclpy 9.1.2's EventsExecutor runs no callback in an
+    untimed ``spin()`` or ``spin_until_future_complete`` (it busy-waits); with a timeout
+    it works. SIGINT / SIGTERM still raise KeyboardInterrupt /
+    ExternalShutdownException out of the slice.
+    """
+    while not future.done() and executor.context.ok():
+        executor.spin_until_future_complete(future, timeout_sec=SPIN_SLICE_S)
+
+
 def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Init rclpy, build the node, spin it and shut down; return the exit code.
 
@@ -415,13 +486,14 @@ def spin_node(factory: Callable[[], Node], args: list[str] | None = None) -> int
             node = factory()
         except ConfigError:
             return EXIT_BAD_PARAMETERS   # already logged by configure()
-        executor = SingleThreadedExecutor()
+        tune_process()
+        executor = make_executor()
         executor.add_node(node)
         finished = getattr(node, 'finished', None)
         if finished is None:
-            executor.spin()
+            spin_until_done(executor, Future())   # until SIGINT / SIGTERM
             return EXIT_OK
-        executor.spin_until_future_complete(finished)
+        spin_until_done(executor, finished)
         return finished.result() if finished.done() else EXIT_OK
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_OK
