@@ -40,10 +40,11 @@ START_TIMEOUT = 20.0          # s: discovery and start-up of a node process
 ANGLE_TOL = 1e-12             # rad: theta, psi go through a quaternion
 #: Which contract topics each executable subscribes to and publishes (docs/ros_graph.md).
 NODE_TOPICS = {
-    'plant_sim': (('wrench_cmd', 'disturbance'), ('clock', 'odom', 'wrench_applied')),
-    'path_guidance': (('odom',), ('path_error', 'desired_path')),
+    'plant_sim': (('wrench_cmd', 'disturbance'),
+                  ('clock', 'odom', 'wrench_applied', 'diagnostics')),
+    'path_guidance': (('odom',), ('path_error', 'desired_path', 'diagnostics')),
     'nacfb_controller': (('odom', 'path_error'), ('wrench_cmd', 'controller_state')),
-    'disturbance_generator': (('odom',), ('disturbance',)),
+    'disturbance_generator': (('odom',), ('disturbance', 'diagnostics')),
 }
 EXECUTABLE_NODE = {name: name for name in NODE_TOPICS}
 #: A state off the path, turned and moving: every term of the guidance and controller works.

@@ -10,6 +10,14 @@ to P, in BODY axes (as the paper defines them; |(s, e, h)| is the distance to P)
 Course angles (5): theta_F = -atan2(z_d', sqrt(x_d'^2 + y_d'^2)), psi_F = atan2(y_d', x_d')
 (atan2 instead of the paper's arctan of a ratio, so every quadrant is right).
 theta_e = theta - theta_F, psi_e = psi - psi_F wrapped to [-pi, pi).
+
+Resuming after a gap in the odometry (:func:`reacquire_after_gap`): the virtual target law
+moves P with the stream of states it is given. When states stop arriving for longer than
+``max_gap`` (the nodes' ``safety.input_timeout``) the vehicle has moved on without P, and
+moving P by the length of the gap would put it wherever u_r times the gap says, not near the
+vehicle (a 3 s gap at 1.5 m/s put P 4.5 m away). P is re-acquired instead: the path point
+nearest the vehicle, searched around where P was (:func:`reacquire_parameter`), the rule of
+``guidance.initial_parameter: nearest`` at t = 0.
 """
 
 from __future__ import annotations
@@ -18,10 +26,18 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
+import numpy as np
+
 from auv_nacfb.core.frames import world_to_body
 from auv_nacfb.core.paths import Path
 
 TWO_PI = 2.0 * math.pi
+#: Half width of the re-acquisition search window, in multiples of the distance from the
+#: vehicle to P (every path point nearer than P lies within twice that distance of P; the
+#: factor 2 more covers the change of |p'| over the window).
+REACQUIRE_WINDOW_DISTANCES = 4.0
+#: Smallest half width of the re-acquisition search window, m of path (at P's |p'|).
+REACQUIRE_MIN_WINDOW = 1.0
 
 
 class PathErrors(NamedTuple):
@@ -109,3 +125,52 @@ def path_errors(path: Path, varpi: float, x: Sequence[float], u_r: float) -> Pat
                             px - xd, py - yd, pz - zd)
     return PathErrors(s, e, h, theta - theta_f, wrap_angle(psi - psi_f), theta_f, psi_f,
                       theta_f_dot, psi_f_dot, u_r_eff, varpi)
+
+
+def reacquire_parameter(path: Path, varpi: float, position: Sequence[float]) -> float:
+    """Return the parameter of the path point nearest ``position``, searched around ``varpi``.
+
+    The window is ``varpi +/- w / |p'(varpi)|`` with ``w = max(REACQUIRE_WINDOW_DISTANCES d,
+    REACQUIRE_MIN_WINDOW)`` m and d the distance from ``position`` to P = p(varpi): it
+    holds every path point nearer than P (all within 2 d of P), and on a path that comes
+    back near itself (the turns of a spiral, a helix seen from its axis) it keeps P on the
+    stretch it was following. The search is :meth:`Path.nearest_parameter`.
+
+    Parameters
+    ----------
+    path : Path
+    varpi : float
+        Path parameter of P before the gap.
+    position : sequence of 3 floats
+        Vehicle position [x, y, z] in NED, m.
+
+    Returns
+    -------
+    float
+        The new path parameter of P (inside the path's range).
+    """
+    (xd, yd, zd), (dx, dy, dz), _ = path.derivatives(varpi)
+    distance = math.dist(position[:3], (xd, yd, zd))
+    speed = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if speed == 0.0:   # a degenerate parameterisation: the whole default window
+        return path.nearest_parameter(np.asarray(position[:3], dtype=float))
+    half = max(REACQUIRE_WINDOW_DISTANCES * distance, REACQUIRE_MIN_WINDOW) / speed
+    return path.nearest_parameter(np.asarray(position[:3], dtype=float),
+                                  varpi - half, varpi + half)
+
+
+def reacquire_after_gap(path: Path, varpi: float, position: Sequence[float], gap: float,
+                        max_gap: float | None) -> float | None:
+    """Return P re-acquired after an odometry gap longer than ``max_gap``, else None.
+
+    The rule the guidance node applies to every state (module docstring): ``gap`` is the
+    time since the last state P was moved to (s); up to ``max_gap`` P moves along the path
+    by the virtual target law (:func:`advance_parameter`; the caller does that on None);
+    beyond it P is re-acquired at the path point nearest the vehicle
+    (:func:`reacquire_parameter`) and is not moved by the length of the gap. ``max_gap``
+    None never re-acquires (lockstep: the stamps are simulated time, a missed state is a
+    whole step that P advances over, as in ``closed_loop.run``).
+    """
+    if max_gap is None or not gap > max_gap:
+        return None
+    return reacquire_parameter(path, varpi, position)

@@ -289,3 +289,46 @@ class RateLimiter:
             out.append(value)
         self.last = out if binding else None
         return out
+
+
+class Freshness:
+    """Watchdog of one input stream by the age of its latest stamp (the plant's commands).
+
+    A value stamped ``stamp_ns`` is fresh at ``now_ns`` while ``now_ns - stamp_ns <=
+    timeout_ns``; before the first value the age counts from ``start_ns`` (the start of the
+    run). :meth:`update` returns ``'lost'`` when the stream goes stale (once per outage),
+    ``'resumed'`` when a fresh value ends an outage, None otherwise; :attr:`outages` counts
+    the outages, :attr:`stale_steps` the calls made while stale (the steps that applied the
+    safe value instead).
+    """
+
+    def __init__(self, timeout_ns: int, start_ns: int = 0) -> None:
+        self.timeout_ns = int(timeout_ns)
+        self.start_ns = int(start_ns)
+        self.stale = False
+        self.outages = 0
+        self.stale_steps = 0
+        self.lost_at_ns: int | None = None   # now_ns when the current/last outage began
+
+    def age_ns(self, now_ns: int, stamp_ns: int | None) -> int:
+        """Return the age of the latest value (since the start when there is none), ns."""
+        return now_ns - (self.start_ns if stamp_ns is None else stamp_ns)
+
+    def fresh(self, now_ns: int, stamp_ns: int | None) -> bool:
+        """Return True if a value stamped ``stamp_ns`` may still be applied at ``now_ns``."""
+        return stamp_ns is not None and self.age_ns(now_ns, stamp_ns) <= self.timeout_ns
+
+    def update(self, now_ns: int, stamp_ns: int | None) -> str | None:
+        """Check the stream at ``now_ns``; return ``'lost'``, ``'resumed'`` or None."""
+        if self.age_ns(now_ns, stamp_ns) <= self.timeout_ns:
+            if self.stale:
+                self.stale = False
+                return 'resumed'
+            return None
+        self.stale_steps += 1
+        if self.stale:
+            return None
+        self.stale = True
+        self.outages += 1
+        self.lost_at_ns = now_ns
+        return 'lost'

@@ -9,23 +9,49 @@ Steps are driven by the message callbacks. A steady-clock watchdog re-publishes 
 step's odometry (same stamp, same state) every :func:`resend_after` seconds while an input
 is missing (a message lost, e.g. while two other nodes were still matching; every node
 answers a repeated stamp with its cached answer, so nothing is computed twice), and after
-``sim.step_timeout`` it steps with the last inputs held (zero before the first).
+``sim.step_timeout`` it steps with the last inputs held (zero before the first). After
+``safety.max_step_timeouts`` consecutive step timeouts (a step that gets its inputs resets
+the count) it gives up: one ERROR line, exit code 5.
 
 Realtime (``sim.mode: realtime``): a steady-clock timer steps every dt with the latest
 command and disturbance; a deadline miss is counted when the command is not stamped for
-the previous state. Stamps are the node clock; no /clock.
+the previous state. Stamps are the node clock; no /clock. A command is applied only while
+its age (node clock now minus its stamp, the stamp of the odometry it answers) is at most
+``safety.command_timeout``; otherwise the plant applies zero (one WARN when that begins,
+with how long the command has been missing; one INFO when fresh commands resume; counted
+as ``command_timeouts`` outages and ``zero_command_steps``). The disturbance ages out the
+same way (zero, ``disturbance_timeouts``).
+
+Boundary (``ros/inputs.py``): ``/auv/wrench_cmd`` and ``/auv/disturbance`` are decoded with
+checks (frame id, finite values) and ordered by a stamp gate; a refused message is counted
+by cause, logged (throttled) and never applied, so a NaN command cannot reach the
+integrator. A message not stamped for the current step (lockstep) is stale (counted,
+ignored); in realtime one stamped after the latest odometry answers no state and is refused
+(``stamp_future``), as is one more than ``safety.future_tolerance`` ahead of the node clock.
+
+Diagnostics: ``/diagnostics`` (``auv_nacfb/plant_sim``) every ``safety.diagnostics_period``
+with the counters, and once more at the end, before the node exits, with the outcome: value
+``run_status`` = ``finished`` (message ``finished``), ``interrupted`` (SIGINT/SIGTERM before
+the end; message ``stopped early at t = ... s of sim.duration = ... s``), ``stopped`` (pitch
+guard or non-finite state), ``gave_up`` (lockstep step timeouts) or ``not_started`` (graph
+not connected), and ``exit_code``.
 
 Both modes wait before step 0 until the graph is connected (``sim.startup_timeout``) so
-that no message of the run is lost, and exit when ``sim.duration`` is reached: 0 at the end,
-3 when the pitch guard (``sim.max_abs_pitch``) or a non-finite state stops the run, 4 when
-the graph did not connect in time.
+that no message of the run is lost, and exit when ``sim.duration`` is reached. Exit codes:
+0 at the end, and also when stopped early by SIGINT or SIGTERM (the ROS convention, which
+``auv-nacfb launch`` counts as a clean stop; the early stop is told by the log line and by
+``run_status: interrupted`` on /diagnostics); 3 when the pitch guard (``sim.max_abs_pitch``)
+or a non-finite state stops the run; 4 when the graph did not connect in time; 5 when the
+lockstep gave up after ``safety.max_step_timeouts`` consecutive step timeouts.
 """
 
 from __future__ import annotations
 
+import signal
 import time
 
 import numpy as np
+import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -33,10 +59,11 @@ from rclpy.task import Future
 
 from auv_nacfb.core.closed_loop import stop_reason
 from auv_nacfb.core.integrate import rk4_step
+from auv_nacfb.core.safety import CAUSES, Freshness, RefusalLog, Refused
 from auv_nacfb.core.scenario import Scenario
 from auv_nacfb.core.vehicle import derivatives, saturate
 from auv_nacfb.ros import conversions as conv
-from auv_nacfb.ros import params
+from auv_nacfb.ros import diagnostics, inputs, params
 
 #: Progress lines the plant logs over a run (one every tenth of the scenario).
 PROGRESS_LINES = 10
@@ -48,6 +75,9 @@ STARTUP_POLL = 0.02     # s (wall), how often the graph is checked before step 0
 WATCHDOG_PERIOD = 0.05  # s (wall), upper bound of the timeout check period
 RESEND_AFTER = 0.5      # s (wall), upper bound of the odometry re-publication interval
 ACK_TIMEOUT = 2.0       # s (wall), how long the last messages may take to be acknowledged
+#: How a run ended (``finish``'s ``how``) -> ``run_status`` of the final /diagnostics.
+RUN_STATUS = {'finished': 'finished', 'stopped early': 'interrupted', 'stopped': 'stopped',
+              'gave up': 'gave_up', 'not started': 'not_started'}
 
 
 def validate(config: dict) -> tuple[Scenario, params.NodeSettings]:
@@ -78,8 +108,24 @@ class PlantSim(Node):
         self.hold_tau = [0.0, 0.0, 0.0]            # last inputs applied (timeouts, realtime)
         self.hold_d = [0.0] * 5
         self.latest_tau_ns: int | None = None
+        self.latest_tau = [0.0, 0.0, 0.0]          # realtime: the newest accepted inputs
+        self.latest_d = [0.0] * 5
+        self.latest_d_ns: int | None = None
         self.counters = {'timeouts': 0, 'resends': 0, 'stale_wrench_cmd': 0,
-                         'stale_disturbance': 0, 'deadline_misses': 0}
+                         'stale_disturbance': 0, 'deadline_misses': 0, 'repeated': 0,
+                         'saturated_steps': 0}
+        safety = self.settings.safety
+        self.consecutive_timeouts = 0
+        self.refusals = RefusalLog(safety.log_throttle)
+        self.inputs = {key: inputs.Input(self, key, safety, self.refusals,
+                                         check_future=not self.lockstep)
+                       for key in ('wrench_cmd', 'disturbance')}
+        timeout_ns = round(safety.command_timeout * conv.NS_PER_S)
+        self.watch = {'wrench_cmd': Freshness(timeout_ns), 'disturbance': Freshness(timeout_ns)}
+        self.outcome: tuple[str, int, str] | None = None   # (run_status, exit code, message)
+        self.ending = False
+        self.signalled: str | None = None   # the name of the signal that stops the run
+        self.signal_guard = self.create_guard_condition(self.on_signal)
         self.clock_pub = conv.publisher(self, 'clock') if self.lockstep else None
         self.odom_pub = conv.publisher(self, 'odom')
         self.applied_pub = conv.publisher(self, 'wrench_applied')
@@ -94,6 +140,8 @@ class PlantSim(Node):
         self.step_timer = None
         self.startup_timer = self.create_timer(STARTUP_POLL, self.on_startup_poll,
                                                clock=self.steady)
+        self.reporter = diagnostics.Reporter(self, self.diagnostic_status,
+                                             safety.diagnostics_period)
 
     # --- start-up -----------------------------------------------------------------------------
 
@@ -138,19 +186,44 @@ class PlantSim(Node):
             self.publish_state(0)
         else:
             self.publish_state(self.get_clock().now().nanoseconds)
+            for watch in self.watch.values():
+                watch.start_ns = self.state_ns
             self.step_timer = self.create_timer(sim.dt, self.on_realtime_tick,
                                                 clock=self.steady)
 
     # --- inputs -------------------------------------------------------------------------------
 
-    def on_wrench_cmd(self, msg) -> None:
-        """Store the command for the current step (lockstep: only if stamped t_k)."""
+    def admit(self, key: str, msg) -> inputs.Accepted | None:
+        """Return the checked input ``key`` if it is for the current step, else None.
+
+        Lockstep: stamped for another step -> stale (counted; the gate is not touched).
+        Realtime: stamped after the latest odometry -> refused (``stamp_future``: it
+        answers no state, and applied it would look fresh). Then the boundary
+        (``Input.accept``): refused inputs are counted and logged there.
+        """
         ns = conv.ns_from_stamp(msg.header.stamp)
         if not self.running or (self.lockstep and ns != self.state_ns):
-            self.counters['stale_wrench_cmd'] += 1
+            self.counters[f'stale_{key}'] += 1
+            return None
+        boundary = self.inputs[key]
+        if not self.lockstep and ns > self.state_ns:
+            boundary.refuse(Refused(
+                'stamp_future', 'header.stamp', ns * 1e-9,
+                f'after the latest odometry stamp {self.state_ns * 1e-9:.9f} s: answers no '
+                'state'))
+            return None
+        accepted = boundary.accept(msg)
+        if accepted is not None and accepted.repeat:
+            self.counters['repeated'] += 1
+        return accepted
+
+    def on_wrench_cmd(self, msg) -> None:
+        """Store the command for the current step (lockstep: only if stamped t_k)."""
+        accepted = self.admit('wrench_cmd', msg)
+        if accepted is None:
             return
-        self.tau = conv.tau_from_wrench(msg)
-        self.latest_tau_ns = ns
+        self.tau = accepted.value
+        self.latest_tau, self.latest_tau_ns = accepted.value, accepted.ns
         if self.lockstep:
             self.try_step()
 
@@ -158,17 +231,18 @@ class PlantSim(Node):
         """Store the disturbance for the current step (ignored when disabled)."""
         if not self.disturbed:
             return
-        ns = conv.ns_from_stamp(msg.header.stamp)
-        if not self.running or (self.lockstep and ns != self.state_ns):
-            self.counters['stale_disturbance'] += 1
+        accepted = self.admit('disturbance', msg)
+        if accepted is None:
             return
-        self.d = conv.disturbance_from_wrench(msg)
+        self.d = accepted.value
+        self.latest_d, self.latest_d_ns = accepted.value, accepted.ns
         if self.lockstep:
             self.try_step()
 
     def try_step(self) -> None:
         """Lockstep: advance once the step's command (and disturbance) have arrived."""
         if self.tau is not None and (self.d is not None or not self.disturbed):
+            self.consecutive_timeouts = 0
             self.advance(self.tau, self.d if self.disturbed else [0.0] * 5)
 
     def on_watchdog(self) -> None:
@@ -182,26 +256,58 @@ class PlantSim(Node):
                 self.send_state()
             return
         self.counters['timeouts'] += 1
+        self.consecutive_timeouts += 1
+        limit = self.settings.safety.max_step_timeouts
         missing = [name for name, value in (('wrench_cmd', self.tau), ('disturbance', self.d))
                    if value is None and (name == 'wrench_cmd' or self.disturbed)]
+        waited = (f'step {self.k} (t = {self.k * self.scenario.sim.dt:.3f} s): no '
+                  f'{" and ".join(missing)} within sim.step_timeout = '
+                  f'{self.settings.step_timeout:g} s')
+        if self.consecutive_timeouts >= limit:
+            self.get_logger().error(
+                f'{waited}: {self.consecutive_timeouts} consecutive step timeouts '
+                f'(safety.max_step_timeouts = {limit}); giving up')
+            self.finish(params.EXIT_STEP_TIMEOUTS, 'gave up')
+            return
         self.get_logger().warning(
-            f'step {self.k} (t = {self.k * self.scenario.sim.dt:.3f} s): no '
-            f'{" and ".join(missing)} within sim.step_timeout = '
-            f'{self.settings.step_timeout:g} s (timeout {self.counters["timeouts"]}); '
-            'holding the last inputs')
+            f'{waited} (timeout {self.counters["timeouts"]}, {self.consecutive_timeouts} of '
+            f'{limit} in a row); holding the last inputs')
         tau = self.tau if self.tau is not None else self.hold_tau
         d = (self.d if self.d is not None else self.hold_d) if self.disturbed else [0.0] * 5
         self.advance(tau, d)
 
     def on_realtime_tick(self) -> None:
-        """Realtime: one step with the latest inputs, whatever their stamps."""
+        """Realtime: one step with the latest inputs while they are fresh, else zero."""
         if not self.running:
             return
         if self.latest_tau_ns != self.state_ns:
             self.counters['deadline_misses'] += 1
-        tau = self.tau if self.tau is not None else self.hold_tau
-        d = (self.d if self.d is not None else self.hold_d) if self.disturbed else [0.0] * 5
+        now = self.get_clock().now().nanoseconds
+        tau = self.fresh_or_zero('wrench_cmd', now, self.latest_tau_ns, self.latest_tau)
+        d = (self.fresh_or_zero('disturbance', now, self.latest_d_ns, self.latest_d)
+             if self.disturbed else [0.0] * 5)
         self.advance(tau, d)
+
+    def fresh_or_zero(self, key: str, now: int, stamp: int | None,
+                      value: list[float]) -> list[float]:
+        """Return ``value`` if its age is at most safety.command_timeout, else zeros (logged)."""
+        watch = self.watch[key]
+        change = watch.update(now, stamp)
+        name = conv.topic(key).name
+        if change == 'lost':
+            since = ('since the start of the run' if stamp is None
+                     else f'(the latest is stamped {stamp * 1e-9:.3f} s)')
+            self.get_logger().warning(
+                f'no fresh {name} for {watch.age_ns(now, stamp) * 1e-9:.3f} s {since}, more '
+                f'than safety.command_timeout = {self.settings.safety.command_timeout:g} s: '
+                f'applying zero (outage {watch.outages})')
+        elif change == 'resumed':
+            self.get_logger().info(
+                f'{name} fresh again after {(now - watch.lost_at_ns) * 1e-9:.3f} s of zero '
+                f'(outage {watch.outages}, {watch.stale_steps} zero steps so far)')
+        if watch.fresh(now, stamp):
+            return value
+        return [0.0] * len(value)
 
     # --- the step -----------------------------------------------------------------------------
 
@@ -225,6 +331,7 @@ class PlantSim(Node):
         sim = self.scenario.sim
         vehicle = self.scenario.vehicle
         applied = saturate(np.array(tau, dtype=float), vehicle)
+        self.counters['saturated_steps'] += int(applied.tolist() != list(tau))
         self.applied_pub.publish(conv.wrench_from_tau(applied, self.state_ns, 'wrench_applied'))
         self.hold_tau, self.hold_d = list(tau), list(d)
         if self.k == sim.n_steps - 1:
@@ -243,13 +350,18 @@ class PlantSim(Node):
         status = stop_reason(xl, t + sim.dt, sim.max_abs_pitch)
         if status is not None:
             self.get_logger().error(status)
-            self.finish(params.EXIT_PITCH_GUARD, 'stopped')
+            self.finish(params.EXIT_PITCH_GUARD, 'stopped', status)
             return
         self.publish_state(self.k * self.step_ns if self.lockstep
                            else self.get_clock().now().nanoseconds)
 
-    def finish(self, code: int, how: str) -> None:
-        """Stop stepping, log the counters, let the last messages be acknowledged, exit."""
+    def finish(self, code: int, how: str, message: str | None = None) -> None:
+        """Stop stepping, log the counters, publish the outcome, let it be acknowledged, exit.
+
+        ``how`` is a key of :data:`RUN_STATUS`; ``message`` the final diagnostics message
+        (default: ``how``).
+        """
+        self.ending = True
         self.running = False
         for timer in (self.step_timer, self.startup_timer):
             if timer is not None:
@@ -257,20 +369,101 @@ class PlantSim(Node):
         steps = self.k + 1 if how == 'finished' else self.k
         wall = time.monotonic() - self.run_started if self.run_started else 0.0
         rate = f' ({steps / wall:.0f} steps/s)' if wall > 0 else ''
-        counters = ', '.join(f'{name} {value}' for name, value in self.counters.items())
+        counters = ', '.join(f'{name} {value}' for name, value in self.counter_values().items())
         self.get_logger().info(
             f'{how}: {steps} steps (t = {self.k * self.scenario.sim.dt:.3f} s) in '
             f'{wall:.2f} s wall{rate}; {counters}')
-        for pub in (self.odom_pub, self.applied_pub, self.clock_pub):
+        self.outcome = (RUN_STATUS[how], code, message or how)
+        self.reporter.timer.cancel()
+        self.reporter.publish_now()     # the end of the run, for a recorder (module docstring)
+        for pub in (self.odom_pub, self.applied_pub, self.clock_pub, self.reporter.pub):
             if pub is not None:
                 pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
         if not self.finished.done():
             self.finished.set_result(code)
 
+    # --- signals and diagnostics --------------------------------------------------------------
+
+    def take_signals(self) -> None:
+        """Handle SIGINT and SIGTERM here instead of rclpy (which would shut the context down).
+
+        The run then ends through :meth:`finish`, which still publishes the final
+        /diagnostics. The Python handler runs when the executor next wakes (a timer or a
+        message: within ``WATCHDOG_PERIOD`` in lockstep, dt in realtime); a second signal
+        while the node is stopping interrupts it (KeyboardInterrupt: exit 0 at once).
+        """
+        rclpy.signals.uninstall_signal_handlers()
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._on_signal_handler)
+
+    def _on_signal_handler(self, signum: int, _frame) -> None:
+        if self.signalled or self.ending:
+            for other in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(other, signal.SIG_DFL)
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+            raise KeyboardInterrupt
+        self.signalled = signal.Signals(signum).name
+        self.signal_guard.trigger()   # on_signal runs as an executor callback, not in here
+
+    def on_signal(self) -> None:
+        """Stop early (SIGINT or SIGTERM): log where the run stopped, then :meth:`finish`."""
+        if self.ending:
+            return
+        sim = self.scenario.sim
+        where = (f'stopped early at t = {self.k * sim.dt:.3f} s of sim.duration = '
+                 f'{sim.duration:g} s')
+        before = '' if self.run_started else ', before step 0'
+        self.get_logger().warning(f'{where} ({self.signalled}{before})')
+        self.finish(params.EXIT_OK, 'stopped early', where)
+
+    def counter_values(self) -> dict[str, int]:
+        """Return the counters: steps, timeouts, resends, refusals by cause, outages, ..."""
+        refused = self.refusals.counts
+        return {**self.counters,
+                'command_timeouts': self.watch['wrench_cmd'].outages,
+                'zero_command_steps': self.watch['wrench_cmd'].stale_steps,
+                'disturbance_timeouts': self.watch['disturbance'].outages,
+                'refused': self.refusals.total,
+                **{f'refused_{cause}': refused[cause] for cause in CAUSES}}
+
+    def diagnostic_status(self) -> diagnostics.Status:
+        """Return (level, message, values) of /diagnostics (module docstring)."""
+        sim = self.scenario.sim
+        t = self.k * sim.dt
+        values = {'mode': self.settings.mode, 'step': self.k, 't': t,
+                  'consecutive_timeouts': self.consecutive_timeouts,
+                  **self.counter_values()}
+        if self.outcome is not None:
+            status, code, message = self.outcome
+            level = {'finished': diagnostics.OK, 'interrupted': diagnostics.WARN}.get(
+                status, diagnostics.ERROR)
+            return level, message, {**values, 'run_status': status, 'exit_code': code}
+        if not self.running:
+            return diagnostics.OK, 'waiting for the graph', {**values, 'run_status': 'starting'}
+        values['run_status'] = 'running'
+        now = self.get_clock().now().nanoseconds
+        for key, stamp in (('wrench_cmd', self.latest_tau_ns), ('disturbance', self.latest_d_ns)):
+            watch = self.watch[key]
+            if watch.stale:
+                what = 'command' if key == 'wrench_cmd' else 'disturbance'
+                return (diagnostics.WARN,
+                        f'zero {what}: no {key} for {watch.age_ns(now, stamp) * 1e-9:.2f} s',
+                        values)
+        if self.consecutive_timeouts:
+            return (diagnostics.WARN, f'step {self.k} waits: {self.consecutive_timeouts} '
+                    'consecutive step timeouts', values)
+        return diagnostics.OK, f'running t = {t:.1f} s', values
+
+
+def _plant_taking_signals() -> PlantSim:
+    node = PlantSim()
+    node.take_signals()
+    return node
+
 
 def main(args: list[str] | None = None) -> int:
     """Run the plant_sim node; see the module docstring for the exit codes."""
-    return params.spin_node(PlantSim, args)
+    return params.spin_node(_plant_taking_signals, args)
 
 
 if __name__ == '__main__':
