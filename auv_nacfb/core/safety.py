@@ -332,3 +332,17 @@ class Freshness:
         self.outages += 1
         self.lost_at_ns = now_ns
         return 'lost'
+
+
+def stopped_at(first_ns: int, last_ns: int, step_ns: int, n_steps: int) -> float | None:
+    """Return t (s) of the last answered stamp if it is before the run's last step, else None.
+
+    A follower node (guidance, disturbance generator) stopped by a signal tells an early stop
+    from the end of the run by its last answered stamp: ``t = last_ns - first_ns`` (0 in
+    lockstep, the first odometry in realtime); the run's last state is ``(n_steps - 1)``
+    steps after the first, with half a step of slack for a realtime clock.
+    """
+    elapsed = last_ns - first_ns
+    if elapsed + step_ns // 2 >= (n_steps - 1) * step_ns:
+        return None
+    return elapsed * 1e-9

@@ -5,8 +5,19 @@ draw per step, so the numbers are those of ``GaussMarkov.sequence`` in the batch
 ``/auv/odom`` stamped ``t_k`` the node publishes ``d_k`` on ``/auv/disturbance`` with that
 stamp, then steps to ``d_k+1``. In lockstep the step index is ``t_k / dt`` (a missed
 odometry is caught up by stepping); in realtime every newer odometry is one step. An
-odometry with the last stamp (re-published by the plant) is answered with the same message
-again, an older one is ignored. With ``disturbance.enabled: false`` it publishes zeros.
+odometry with the last stamp and the same state (re-published by the plant) is answered with
+the same message again. With ``disturbance.enabled: false`` it publishes zeros.
+
+Boundary (``ros/inputs.py``): each odometry is decoded with checks (frame ids, finite
+values, unit quaternion, envelope) and a stamp gate (older than the last answered, the last
+stamp with another state, in realtime too far ahead of the node clock); a refused one is
+counted by cause, logged (throttled) and draws nothing. In lockstep an odometry whose step
+index is behind the process (a stamp off the step grid) is counted ``stale``.
+
+``/diagnostics`` (``auv_nacfb/disturbance_generator``) every ``safety.diagnostics_period``:
+published, repeated, refused (by cause), caught up, stale. Stopped by SIGINT before the last
+step of ``sim.duration`` it logs ``stopped early at t = ... s`` (the last answered stamp; in
+realtime counted from the first). Exit codes: 0, or 2 on bad parameters.
 """
 
 from __future__ import annotations
@@ -15,9 +26,10 @@ import numpy as np
 from rclpy.node import Node
 
 from auv_nacfb.core.disturbance import GaussMarkov
+from auv_nacfb.core.safety import CAUSES, RefusalLog, stopped_at
 from auv_nacfb.core.scenario import Scenario
 from auv_nacfb.ros import conversions as conv
-from auv_nacfb.ros import params
+from auv_nacfb.ros import diagnostics, inputs, params
 
 
 def validate(config: dict) -> tuple[Scenario, params.NodeSettings]:
@@ -40,11 +52,18 @@ class DisturbanceGenerator(Node):
         self.rng = np.random.default_rng(scenario.sim.seed)
         self.d = np.zeros(len(self.process.a))   # d(0) = 0: the runs start undisturbed
         self.index = 0            # the step d belongs to
+        self.n_steps = scenario.sim.n_steps
         self.last_ns = -1
+        self.first_ns: int | None = 0 if self.lockstep else None
         self.counters = {'published': 0, 'repeated': 0, 'stale': 0, 'caught_up': 0}
         self.last_msg = None
+        self.refusals = RefusalLog(settings.safety.log_throttle)
+        self.odom = inputs.Input(self, 'odom', settings.safety, self.refusals,
+                                 check_future=not self.lockstep)
         self.pub = conv.publisher(self, 'disturbance')
         conv.subscription(self, 'odom', self.on_odom)
+        self.reporter = diagnostics.Reporter(self, self.diagnostic_status,
+                                             settings.safety.diagnostics_period)
 
     def step(self) -> None:
         """d_k -> d_k+1 with one draw of 5 standard normals."""
@@ -53,7 +72,10 @@ class DisturbanceGenerator(Node):
 
     def on_odom(self, msg) -> None:
         """Publish the disturbance of this stamp's step, then step."""
-        ns = conv.ns_from_stamp(msg.header.stamp)
+        accepted = self.odom.accept(msg)
+        if accepted is None:
+            return
+        ns = accepted.ns
         if ns == self.last_ns and self.last_msg is not None:
             self.counters['repeated'] += 1
             self.pub.publish(self.last_msg)
@@ -69,15 +91,39 @@ class DisturbanceGenerator(Node):
             while self.index < k:
                 self.step()
                 self.counters['caught_up'] += 1
+        if self.first_ns is None:
+            self.first_ns = ns
         self.last_ns = ns
         self.last_msg = conv.wrench_from_disturbance(self.d.tolist(), ns)
         self.pub.publish(self.last_msg)
         self.counters['published'] += 1
         self.step()
 
+    def counter_values(self) -> dict[str, int]:
+        """Return the counters, refusals by cause included."""
+        counts = self.refusals.counts
+        return {**self.counters, 'refused': self.refusals.total,
+                **{f'refused_{cause}': counts[cause] for cause in CAUSES}}
+
+    def diagnostic_status(self) -> diagnostics.Status:
+        """Return (level, message, values) of /diagnostics."""
+        values = self.counter_values()
+        if self.counters['published'] == 0:
+            return diagnostics.OK, 'waiting for odometry', values
+        t = (self.last_ns - self.first_ns) * 1e-9
+        return diagnostics.OK, f'publishing t = {t:.1f} s', {**values, 't': t}
+
     def destroy_node(self) -> None:
-        """Log the counters, then destroy."""
-        params.exit_logger(self).info(', '.join(f'{k} {v}' for k, v in self.counters.items()))
+        """Log the counters (and an early stop), then destroy."""
+        logger = params.exit_logger(self)
+        if self.counters['published'] == 0:
+            logger.info('stopped early: no odometry answered')
+        else:
+            t = stopped_at(self.first_ns, self.last_ns, self.step_ns, self.n_steps)
+            if t is not None:
+                logger.info(f'stopped early at t = {t:.3f} s')
+        logger.info(', '.join(f'{k} {v}' for k, v in self.counter_values().items()
+                              if k in self.counters or k == 'refused' or v))
         super().destroy_node()
 
 

@@ -6,24 +6,53 @@ lockstep run advances exactly as ``core.closed_loop.run``) and publishes ``/auv/
 with the same stamp (``data[0] = t``). In lockstep the first stamp is measured from t = 0
 (P starts at ``closed_loop.initial_path_parameter`` at t = 0, even if odometry joins late);
 in realtime from the first odometry received. An odometry with the last answered stamp
-(the plant re-publishes a step whose inputs went missing) is answered with the same
-message again; an older one is ignored. Both are counted. ``/auv/desired_path`` is
-published once (transient local).
+and the same state (the plant re-publishes a step whose inputs went missing) is answered
+with the same message again. ``/auv/desired_path`` is published once (transient local).
+
+Boundary (``ros/inputs.py``): each odometry is decoded with checks (frame ids, finite
+values, unit quaternion, plausibility envelope) and a stamp gate (older than the last
+answered: ``stamp_backwards``; the last stamp with another state: ``stamp_duplicate``; in
+realtime more than ``safety.future_tolerance`` ahead of the node clock: ``stamp_future``).
+A refused odometry is counted by cause, logged (throttled) and not answered; it never moves
+P.
+
+Resume after a gap (realtime only): when the stamp advances by more than
+``safety.input_timeout`` since the last answered odometry, P is not moved by the length of
+the gap but re-acquired at the path point nearest the vehicle
+(``core.guidance.reacquire_after_gap``), with one INFO line (gap, old and new path
+parameter) and counted. In lockstep the stamps are simulated time and P always advances
+by whole steps.
+
+``/diagnostics`` (``auv_nacfb/path_guidance``) every ``safety.diagnostics_period``:
+answered, repeated, refused (by cause), re-acquisitions, the last stamp and P. Stopped by
+SIGINT before the last step of ``sim.duration`` it logs ``stopped early at t = ... s`` (the
+last answered stamp; in realtime counted from the first). Exit codes: 0, or 2 on bad
+parameters.
 """
 
 from __future__ import annotations
 
 from rclpy.node import Node
 
-from auv_nacfb.core.guidance import advance_parameter, path_errors
+from auv_nacfb.core.guidance import advance_parameter, path_errors, reacquire_after_gap
+from auv_nacfb.core.safety import CAUSES, RefusalLog, stopped_at
 from auv_nacfb.core.scenario import Scenario
 from auv_nacfb.ros import conversions as conv
-from auv_nacfb.ros import params
+from auv_nacfb.ros import diagnostics, inputs, params
 
 
 def validate(config: dict) -> tuple[Scenario, params.NodeSettings]:
     """Return the scenario and node settings of ``config`` (or raise ConfigError)."""
     return Scenario.from_config(config), params.NodeSettings.from_config(config)
+
+
+def stopped_early_line(first_ns: int | None, last_ns: int | None, step_ns: int,
+                       n_steps: int) -> str | None:
+    """Return the line of a stop before the run's end, or None (``core.safety.stopped_at``)."""
+    if first_ns is None or last_ns is None:
+        return 'stopped early: no odometry answered'
+    t = stopped_at(first_ns, last_ns, step_ns, n_steps)
+    return None if t is None else f'stopped early at t = {t:.3f} s'
 
 
 class PathGuidance(Node):
@@ -36,18 +65,26 @@ class PathGuidance(Node):
         self.scenario, settings = params.configure(self, validate, ('sim.mode',))
         params.guard_runtime_changes(self, validate)
         self.lockstep = settings.mode == 'lockstep'
+        safety = settings.safety
+        self.max_gap = None if self.lockstep else safety.input_timeout
         self.step_ns = round(self.scenario.sim.dt * conv.NS_PER_S)
         self.varpi = self.scenario.initial_path_parameter()
         self.last_ns: int | None = 0 if self.lockstep else None
+        self.first_ns: int | None = 0 if self.lockstep else None
         self.answered = 0
         self.repeated = 0
-        self.stale = 0
+        self.reacquired = 0
         self.last_msg = None
+        self.refusals = RefusalLog(safety.log_throttle)
+        self.odom = inputs.Input(self, 'odom', safety, self.refusals,
+                                 check_future=not self.lockstep)
         self.error_pub = conv.publisher(self, 'path_error')
         self.path_pub = conv.publisher(self, 'desired_path')
         conv.subscription(self, 'odom', self.on_odom)
         stamp = 0 if self.lockstep else self.get_clock().now().nanoseconds
         self.path_pub.publish(conv.path_message(self.scenario.desired_path_points(), stamp))
+        self.reporter = diagnostics.Reporter(self, self.diagnostic_status,
+                                             safety.diagnostics_period)
 
     def advance_to(self, ns: int) -> None:
         """Move P from the last stamp to ``ns``: whole steps of sim.dt, then the remainder."""
@@ -62,28 +99,64 @@ class PathGuidance(Node):
 
     def on_odom(self, msg) -> None:
         """Publish the path errors of this state, stamped like it."""
-        ns = conv.ns_from_stamp(msg.header.stamp)
+        accepted = self.odom.accept(msg)
+        if accepted is None:
+            return
+        ns, state = accepted.ns, accepted.value
+        if accepted.repeat and self.last_msg is not None:
+            self.repeated += 1
+            self.error_pub.publish(self.last_msg)
+            return
         if self.last_ns is not None:
-            if ns == self.last_ns and self.last_msg is not None:
-                self.repeated += 1
-                self.error_pub.publish(self.last_msg)
-                return
-            if ns < self.last_ns:
-                self.stale += 1
-                return
-            self.advance_to(ns)
+            if not self.resume_after_gap(ns, state):
+                self.advance_to(ns)
+        else:
+            self.first_ns = ns
         self.last_ns = ns
         sc = self.scenario
-        err = path_errors(sc.path, self.varpi, conv.state_from_odometry(msg),
-                          sc.guidance.reference_speed)
+        err = path_errors(sc.path, self.varpi, state, sc.guidance.reference_speed)
         self.last_msg = conv.path_error_message(ns, err)
         self.error_pub.publish(self.last_msg)
         self.answered += 1
 
+    def resume_after_gap(self, ns: int, state: list[float]) -> bool:
+        """Re-acquire P after an odometry gap (core rule); return True if it did."""
+        gap = conv.seconds_from_ns(ns - self.last_ns)
+        varpi = reacquire_after_gap(self.scenario.path, self.varpi, state[:3], gap,
+                                    self.max_gap)
+        if varpi is None:
+            return False
+        self.reacquired += 1
+        self.get_logger().info(
+            f'odometry gap of {gap:.3f} s (more than safety.input_timeout = '
+            f'{self.max_gap:g} s): P re-acquired from the vehicle position, path parameter '
+            f'{self.varpi:.4f} -> {varpi:.4f} (re-acquisition {self.reacquired})')
+        self.varpi = varpi
+        return True
+
+    def diagnostic_status(self) -> diagnostics.Status:
+        """Return (level, message, values) of /diagnostics."""
+        counts = self.refusals.counts
+        values = {'answered': self.answered, 'repeated': self.repeated,
+                  'refused': self.refusals.total,
+                  **{f'refused_{cause}': counts[cause] for cause in CAUSES},
+                  'reacquisitions': self.reacquired, 'path_parameter': self.varpi}
+        if self.answered == 0:
+            return diagnostics.OK, 'waiting for odometry', values
+        t = (self.last_ns - self.first_ns) * 1e-9
+        values['t'] = t
+        return diagnostics.OK, f'answering t = {t:.1f} s', values
+
     def destroy_node(self) -> None:
-        """Log the counters, then destroy."""
-        params.exit_logger(self).info(f'answered {self.answered}, repeated {self.repeated}, '
-                                      f'stale {self.stale}')
+        """Log the counters (and an early stop), then destroy."""
+        logger = params.exit_logger(self)
+        early = stopped_early_line(self.first_ns if self.answered else None,
+                                   self.last_ns if self.answered else None, self.step_ns,
+                                   self.scenario.sim.n_steps)
+        if early is not None:
+            logger.info(early)
+        logger.info(f'answered {self.answered}, repeated {self.repeated}, '
+                    f'refused {self.refusals.total}, re-acquired {self.reacquired}')
         super().destroy_node()
 
 
