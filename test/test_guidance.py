@@ -24,6 +24,8 @@ from auv_nacfb.core.guidance import (
     advance_parameter,
     parameter_rate,
     path_errors,
+    reacquire_after_gap,
+    reacquire_parameter,
     wrap_angle,
 )
 from auv_nacfb.core.integrate import rk4_step
@@ -346,3 +348,50 @@ def test_target_velocity_approximation_is_not_exact_in_general():
     approx = np.array(target_velocity_body(theta - theta_f, psi_e, U_R))
     assert np.max(np.abs(approx - exact)) > 1e-2
     np.testing.assert_allclose(np.linalg.norm(approx), np.linalg.norm(exact), rtol=1e-12)
+
+
+# --- resuming after an odometry gap -------------------------------------------------------------
+
+@paths()
+@pytest.mark.parametrize('varpi', [3.0, 17.0])
+def test_reacquire_puts_p_at_the_vehicle_after_a_gap_not_where_wall_time_says(path_name, varpi):
+    """A vehicle on the path behind P: P comes back to it, the errors vanish (not u_r * gap)."""
+    path = build(path_name)
+    vehicle_at = advance_parameter(path, varpi, U_R / 2.0, 3.5)     # slower than P
+    p_ahead = advance_parameter(path, varpi, U_R, 3.5)               # where wall time puts P
+    position = point(path, vehicle_at)
+    state = [*position, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0]
+    stale = path_errors(path, p_ahead, state, U_R)
+    assert math.dist((0.0, 0.0, 0.0), stale[S:H + 1]) > 2.0           # what it was before
+    new = reacquire_after_gap(path, varpi, position, gap=3.5, max_gap=0.5)
+    assert new == pytest.approx(vehicle_at, abs=1e-6)
+    err = path_errors(path, new, state, U_R)
+    assert math.dist((0.0, 0.0, 0.0), err[S:H + 1]) < 1e-6
+
+
+@pytest.mark.parametrize(('gap', 'max_gap'), [(0.4, 0.5), (0.5, 0.5), (30.0, None)])
+def test_no_reacquisition_without_a_gap_or_in_lockstep(gap, max_gap):
+    """Up to max_gap (and always with max_gap None, lockstep) P moves by the target law."""
+    path = build('spiral')
+    assert reacquire_after_gap(path, 3.0, point(path, 9.0), gap, max_gap) is None
+
+
+@paths()
+@pytest.mark.parametrize('seed', range(3))
+def test_reacquired_p_is_never_farther_than_p_was_and_is_the_nearest_point(path_name, seed):
+    """Every point nearer than P lies in the window: the result is the nearest near P."""
+    path = build(path_name)
+    rng = np.random.default_rng(seed)
+    varpi = float(rng.uniform(5.0, 50.0))
+    near = advance_parameter(path, varpi, U_R, float(rng.uniform(-4.0, 4.0)))
+    position = np.array(point(path, near)) + rng.normal(0.0, 1.0, 3)
+    new = reacquire_parameter(path, varpi, position)
+    assert math.dist(point(path, new), position) <= math.dist(point(path, varpi), position)
+    window = path.nearest_parameter(position, varpi - 60.0, varpi + 60.0)
+    assert math.dist(point(path, new), position) == pytest.approx(
+        math.dist(point(path, window), position), abs=1e-9)
+
+
+def point(path, varpi):
+    """Return p(varpi), m."""
+    return list(path.derivatives(varpi)[0])

@@ -214,20 +214,25 @@ class StampGate:
 
 
 class RefusalLog:
-    """Refusals counted by cause; a line is due at most once per cause per ``throttle`` s."""
+    """Refusals counted by cause; a line is due at most once per cause per ``throttle`` s.
+
+    The throttle is kept per stream and cause (``stream``: the topic), so a NaN on one input
+    does not hide the first NaN on another; the counts are the node's, over its streams.
+    """
 
     def __init__(self, throttle: float) -> None:
         self.throttle = float(throttle)
         self.counts = {cause: 0 for cause in CAUSES}
-        self._last_logged: dict[str, float] = {}
+        self._last_logged: dict[tuple[str, str], float] = {}
 
-    def add(self, refusal: Refused, now: float) -> bool:
+    def add(self, refusal: Refused, now: float, stream: str = '') -> bool:
         """Count ``refusal``; return True if it should be logged now (``now``: seconds)."""
         self.counts[refusal.cause] += 1
-        last = self._last_logged.get(refusal.cause)
+        key = (stream, refusal.cause)
+        last = self._last_logged.get(key)
         if last is not None and now - last < self.throttle:
             return False
-        self._last_logged[refusal.cause] = now
+        self._last_logged[key] = now
         return True
 
     @property

@@ -97,7 +97,7 @@ class Input:
 
     def refuse(self, refusal: Refused) -> None:
         """Count ``refusal``; log it unless its cause was logged within the throttle."""
-        if self.refusals.add(refusal, time.monotonic()):
+        if self.refusals.add(refusal, time.monotonic(), self.key):
             count = self.refusals.counts[refusal.cause]
             self.node.get_logger().warning(
                 f'{self.name}: refused ({refusal.cause}, {count} so far): {refusal}')
