@@ -231,7 +231,8 @@ def test_lockstep_plant_gives_up_after_max_step_timeouts_with_exit_5(ros):
           'step 2 was published')
     assert 3 * 0.2 <= gave_up < 3 * 0.2 + 0.5     # three timeouts, a watchdog period each
     level, message, values = _final(received, plant, ros)
-    assert level == diagnostics.ERROR and values['run_status'] == 'gave_up'
+    assert (level, message, values['run_status']) == (
+        diagnostics.ERROR, 'gave up: 3 consecutive step timeouts at t = 0.050 s', 'gave_up')
     assert (values['timeouts'], values['consecutive_timeouts'], values['exit_code']) \
         == ('5', '3', '5')
     errors = [line for line in plant.output().splitlines() if '[ERROR]' in line]

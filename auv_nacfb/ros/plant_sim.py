@@ -172,7 +172,9 @@ class PlantSim(Node):
             self.get_logger().error(
                 f'graph not connected after sim.startup_timeout = '
                 f'{self.settings.startup_timeout:g} s: missing {"; ".join(missing)}')
-            self.finish(params.EXIT_STARTUP_TIMEOUT, 'not started')
+            self.finish(params.EXIT_STARTUP_TIMEOUT, 'not started',
+                        f'not started: graph not connected after sim.startup_timeout = '
+                        f'{self.settings.startup_timeout:g} s')
             return
         sim = self.scenario.sim
         self.get_logger().info(
@@ -267,7 +269,9 @@ class PlantSim(Node):
             self.get_logger().error(
                 f'{waited}: {self.consecutive_timeouts} consecutive step timeouts '
                 f'(safety.max_step_timeouts = {limit}); giving up')
-            self.finish(params.EXIT_STEP_TIMEOUTS, 'gave up')
+            self.finish(params.EXIT_STEP_TIMEOUTS, 'gave up',
+                        f'gave up: {self.consecutive_timeouts} consecutive step timeouts at '
+                        f't = {self.k * self.scenario.sim.dt:.3f} s')
             return
         self.get_logger().warning(
             f'{waited} (timeout {self.counters["timeouts"]}, {self.consecutive_timeouts} of '
