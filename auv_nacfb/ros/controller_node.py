@@ -36,16 +36,18 @@ Safety (docs/safety.md; ``safety.*`` parameters):
   one INFO when the inputs return. Before its first pair (mode ``starting``) the node
   publishes nothing: it has not taken control, and a driver applies its own command
   timeout (a restarted controller must not overwrite the applied wrench it takes over).
-* **Bumpless (re)start.** The controller integrates over the elapsed time between the
-  stamps it answers (capped at ``safety.max_elapsed``; exactly ``sim.dt`` is the
-  fixed-period arithmetic). A controller started while ``/auv/wrench_applied`` is being
-  published (the plant runs already), or re-entering from ``safe``, starts from the
-  measured state and the last applied wrench (``initial_state(..., applied=...)``) and
-  rate-limits its command from that wrench (``safety.restart_rate_limit``) until the limit
-  no longer binds. Started mid-run in lockstep (a first stamp > 0) it waits for a
-  ``wrench_applied`` (the plant's step timeout publishes one) before it answers; in
-  realtime it waits up to ``safety.input_timeout`` for one. A fresh lockstep run (t = 0,
-  nothing applied yet) is the batch run.
+* **Bumpless (re)start.** The controller integrates over the elapsed time between the stamps it
+  answers, rounded to :data:`ELAPSED_GRID_NS` (0.1 ms: the timer jitter of a realtime stamp,
+  which would otherwise make every step another length and cost a matrix exponential of the
+  command filters each) and capped at ``safety.max_elapsed``; exactly ``sim.dt`` is the
+  fixed-period arithmetic. A controller started while ``/auv/wrench_applied`` is being
+  published (the plant runs already), or re-entering from ``safe``, starts from the measured
+  state and the last applied wrench (``initial_state(..., applied=...)``) and rate-limits its
+  command from that wrench (``safety.restart_rate_limit``) until the limit no longer binds.
+  Started mid-run in lockstep (a first stamp > 0) it waits for a ``wrench_applied`` (the
+  plant's step timeout publishes one) before it answers; in realtime it waits up to
+  ``safety.input_timeout`` for one. A fresh lockstep run (t = 0, nothing applied yet) is the
+  batch run.
 * **Diagnostics** on ``/diagnostics`` (``ros.diagnostics.Reporter``): OK when active, WARN
   when starting or safe, ERROR in fault, at once on a change of mode.
 
@@ -77,6 +79,7 @@ from auv_nacfb.ros.diagnostics import ERROR, OK, WARN, Reporter
 from auv_nacfb.ros.inputs import Input
 
 PAIR_TOLERANCE_NS = 1000   # ns: a double holds wall-clock seconds to ~0.24 us
+ELAPSED_GRID_NS = 100_000    # ns: the elapsed time of a step, rounded to 0.1 ms
 MAX_PENDING = 100          # unpaired messages kept per topic
 #: Telemetry the node appends to the controller's: the unsaturated law and the mode index.
 NODE_TELEMETRY = ('tau_u_law', 'tau_q_law', 'tau_r_law', 'mode')
@@ -334,6 +337,13 @@ class ControllerNode(Node):
             self.get_logger().info(f'new {self.kind} gains from t = '
                                    f'{conv.seconds_from_ns(ns):.3f} s')
         elapsed_ns = self.step_ns if self.last_ns is None else ns - self.last_ns
+        # realtime stamps jitter by microseconds: the elapsed time counts in ELAPSED_GRID_NS,
+        # so most steps are exactly one period and the few others share cached filter steps
+        if abs(elapsed_ns - self.step_ns) < ELAPSED_GRID_NS // 2:
+            elapsed_ns = self.step_ns
+        else:
+            elapsed_ns = max(ELAPSED_GRID_NS,
+                             round(elapsed_ns / ELAPSED_GRID_NS) * ELAPSED_GRID_NS)
         # exactly one period: the fixed-period arithmetic (lockstep = the batch run, bit for bit)
         dt = None if elapsed_ns == self.step_ns else min(
             conv.seconds_from_ns(elapsed_ns), self.safety.max_elapsed)
