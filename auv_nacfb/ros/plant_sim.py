@@ -74,6 +74,7 @@ NODE_PARAMETERS = ('sim.mode', 'sim.step_timeout', 'sim.startup_timeout',
 STARTUP_POLL = 0.02     # s (wall), how often the graph is checked before step 0
 WATCHDOG_PERIOD = 0.05  # s (wall), upper bound of the timeout check period
 RESEND_AFTER = 0.5      # s (wall), upper bound of the odometry re-publication interval
+SIGNAL_POLL = 0.05      # s (wall), how often a received SIGINT / SIGTERM is acted on
 ACK_TIMEOUT = 2.0       # s (wall), how long the last messages may take to be acknowledged
 #: How a run ended (``finish``'s ``how``) -> ``run_status`` of the final /diagnostics.
 RUN_STATUS = {'finished': 'finished', 'stopped early': 'interrupted', 'stopped': 'stopped',
@@ -125,7 +126,9 @@ class PlantSim(Node):
         self.outcome: tuple[str, int, str] | None = None   # (run_status, exit code, message)
         self.ending = False
         self.signalled: str | None = None   # the name of the signal that stops the run
-        self.signal_guard = self.create_guard_condition(self.on_signal)
+        # polled, not a guard condition: the EventsExecutor (params.make_executor) has none
+        self.signal_timer = self.create_timer(SIGNAL_POLL, self.on_signal_poll,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.clock_pub = conv.publisher(self, 'clock') if self.lockstep else None
         self.odom_pub = conv.publisher(self, 'odom')
         self.applied_pub = conv.publisher(self, 'wrench_applied')
@@ -413,8 +416,13 @@ class PlantSim(Node):
                 signal.signal(other, signal.SIG_DFL)
             signal.signal(signal.SIGINT, signal.default_int_handler)
             raise KeyboardInterrupt
-        self.signalled = signal.Signals(signum).name
-        self.signal_guard.trigger()   # on_signal runs as an executor callback, not in here
+        self.signalled = signal.Signals(signum).name   # on_signal_poll acts on it
+
+    def on_signal_poll(self) -> None:
+        """Run :meth:`on_signal` once after a signal (an executor callback, not the handler)."""
+        if self.signalled and not self.ending:
+            self.signal_timer.cancel()
+            self.on_signal()
 
     def on_signal(self) -> None:
         """Stop early (SIGINT or SIGTERM): log where the run stopped, then :meth:`finish`."""
