@@ -46,7 +46,9 @@ Safety (docs/safety.md; ``safety.*`` parameters):
   command from that wrench (``safety.restart_rate_limit``) until the limit no longer binds.
   Started mid-run in lockstep (a first stamp > 0) it waits for a ``wrench_applied`` (the
   plant's step timeout publishes one) before it answers; in realtime it waits up to
-  ``safety.input_timeout`` for one. A fresh lockstep run (t = 0, nothing applied yet) is the
+  ``safety.input_timeout`` for one. With no publisher of ``/auv/wrench_applied`` in the graph
+  (a driver that does not publish it) it starts at once, rate-limited from zero. A fresh
+  lockstep run (t = 0, nothing applied yet) is the
   batch run.
 * **Diagnostics** on ``/diagnostics`` (``ros.diagnostics.Reporter``): OK when active, WARN
   when starting or safe, ERROR in fault, at once on a change of mode.
@@ -264,6 +266,8 @@ class ControllerNode(Node):
         """Return True to wait for an applied wrench (started mid-run), False to start now."""
         if not self.realtime and ns == 0:
             return False          # a fresh lockstep run: nothing applied yet, the batch start
+        if self.count_publishers(conv.topic('wrench_applied').name) == 0:
+            return False          # a driver without /auv/wrench_applied: nothing to wait for
         if self.waiting_since is None:
             self.waiting_since = now
             self.get_logger().info(
