@@ -96,7 +96,7 @@ def test_replayed_odometry_gives_path_guidance_the_bags_path_errors(ros, sim_bag
         raise AssertionError(f'{exc}; got {len({m.data[0] for m in errors})}\n'
                              f'{guidance.output()}\n{replay.output()}') from None
     assert guidance.stop() == 0, guidance.output()
-    assert f'answered {STEPS}, repeated 0, stale 0' in guidance.output(), guidance.output()
+    assert f'answered {STEPS}, repeated 0, refused 0' in guidance.output(), guidance.output()
 
     received = unique_by_stamp(errors, lambda m: round(m.data[0] * conv.NS_PER_S),
                                lambda a, b: list(a.data) == list(b.data))
