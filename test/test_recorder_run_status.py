@@ -38,7 +38,10 @@ def test_a_graph_bag_says_whether_the_run_finished(ros, tmp_path, stop_early):
     text = format_info(bag_info(bag))
     if stop_early:
         assert status == 'interrupted', run.metadata['status_reason']
-        assert run.metadata['status_reason'].startswith('the recording stopped at t = ')
+        # the plant's final /diagnostics says where it stopped (or, had the recorder not
+        # seen it, the recorder's own 'the recording stopped at t = ...')
+        assert run.metadata['status_reason'].startswith(
+            ('plant_sim: stopped early at t = ', 'the recording stopped at t = '))
     else:
         assert run.log.n == 101
         # the plant's run_status if it published one, else the odometry's last step
