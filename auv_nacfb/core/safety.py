@@ -214,20 +214,25 @@ class StampGate:
 
 
 class RefusalLog:
-    """Refusals counted by cause; a line is due at most once per cause per ``throttle`` s."""
+    """Refusals counted by cause; a line is due at most once per cause per ``throttle`` s.
+
+    The throttle is kept per stream and cause (``stream``: the topic), so a NaN on one input
+    does not hide the first NaN on another; the counts are the node's, over its streams.
+    """
 
     def __init__(self, throttle: float) -> None:
         self.throttle = float(throttle)
         self.counts = {cause: 0 for cause in CAUSES}
-        self._last_logged: dict[str, float] = {}
+        self._last_logged: dict[tuple[str, str], float] = {}
 
-    def add(self, refusal: Refused, now: float) -> bool:
+    def add(self, refusal: Refused, now: float, stream: str = '') -> bool:
         """Count ``refusal``; return True if it should be logged now (``now``: seconds)."""
         self.counts[refusal.cause] += 1
-        last = self._last_logged.get(refusal.cause)
+        key = (stream, refusal.cause)
+        last = self._last_logged.get(key)
         if last is not None and now - last < self.throttle:
             return False
-        self._last_logged[refusal.cause] = now
+        self._last_logged[key] = now
         return True
 
     @property
@@ -308,3 +313,60 @@ class RateLimiter:
             out.append(value)
         self.last = out if binding else None
         return out
+
+
+class Freshness:
+    """Watchdog of one input stream by the age of its latest stamp (the plant's commands).
+
+    A value stamped ``stamp_ns`` is fresh at ``now_ns`` while ``now_ns - stamp_ns <=
+    timeout_ns``; before the first value the age counts from ``start_ns`` (the start of the
+    run). :meth:`update` returns ``'lost'`` when the stream goes stale (once per outage),
+    ``'resumed'`` when a fresh value ends an outage, None otherwise; :attr:`outages` counts
+    the outages, :attr:`stale_steps` the calls made while stale (the steps that applied the
+    safe value instead).
+    """
+
+    def __init__(self, timeout_ns: int, start_ns: int = 0) -> None:
+        self.timeout_ns = int(timeout_ns)
+        self.start_ns = int(start_ns)
+        self.stale = False
+        self.outages = 0
+        self.stale_steps = 0
+        self.lost_at_ns: int | None = None   # now_ns when the current/last outage began
+
+    def age_ns(self, now_ns: int, stamp_ns: int | None) -> int:
+        """Return the age of the latest value (since the start when there is none), ns."""
+        return now_ns - (self.start_ns if stamp_ns is None else stamp_ns)
+
+    def fresh(self, now_ns: int, stamp_ns: int | None) -> bool:
+        """Return True if a value stamped ``stamp_ns`` may still be applied at ``now_ns``."""
+        return stamp_ns is not None and self.age_ns(now_ns, stamp_ns) <= self.timeout_ns
+
+    def update(self, now_ns: int, stamp_ns: int | None) -> str | None:
+        """Check the stream at ``now_ns``; return ``'lost'``, ``'resumed'`` or None."""
+        if self.age_ns(now_ns, stamp_ns) <= self.timeout_ns:
+            if self.stale:
+                self.stale = False
+                return 'resumed'
+            return None
+        self.stale_steps += 1
+        if self.stale:
+            return None
+        self.stale = True
+        self.outages += 1
+        self.lost_at_ns = now_ns
+        return 'lost'
+
+
+def stopped_at(first_ns: int, last_ns: int, step_ns: int, n_steps: int) -> float | None:
+    """Return t (s) of the last answered stamp if it is before the run's last step, else None.
+
+    A follower node (guidance, disturbance generator) stopped by a signal tells an early stop
+    from the end of the run by its last answered stamp: ``t = last_ns - first_ns`` (0 in
+    lockstep, the first odometry in realtime); the run's last state is ``(n_steps - 1)``
+    steps after the first, with half a step of slack for a realtime clock.
+    """
+    elapsed = last_ns - first_ns
+    if elapsed + step_ns // 2 >= (n_steps - 1) * step_ns:
+        return None
+    return elapsed * 1e-9
