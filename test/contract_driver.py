@@ -173,7 +173,7 @@ class RealtimeDriver(StandInDriver):
         self.dist_sub = subscribe(node, 'disturbance', self._on_disturbance)
         self.sent: list[tuple[float, int]] = []      # (monotonic, stamp) of valid odometry
         self.applied: list[tuple[int, int, list[float]]] = []   # (state stamp, cmd stamp, tau)
-        self.state_ns = 0
+        self.state_ns: int | None = None    # no state published yet
 
     def _on_command(self, msg: Any) -> None:
         tau = values(msg, 'wrench_cmd')
@@ -200,8 +200,9 @@ class RealtimeDriver(StandInDriver):
         if not all(math.isfinite(c) for c in tau):
             tau, cmd_ns = [0.0, 0.0, 0.0], -1    # a driver never applies a NaN
         applied = self.apply(tau, self.disturbance)
-        self.applied.append((self.state_ns, cmd_ns, applied.tolist()))
-        self.applied_pub.publish(wrench('wrench_applied', applied, self.state_ns))
+        if self.state_ns is not None:
+            self.applied.append((self.state_ns, cmd_ns, applied.tolist()))
+            self.applied_pub.publish(wrench('wrench_applied', applied, self.state_ns))
         self.state_ns = self.now_ns()
         if publish:
             self.publisher.publish(self.odometry(self.state_ns))
