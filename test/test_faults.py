@@ -70,15 +70,6 @@ PATH_LABELS = CONTRACT['topics']['path_error']['labels']
 CONTROLLERS = ('nacfb', 'smc', 'backstepping')
 NODE_STATUS = {name: f'auv_nacfb/{name}' for name in
                ('nacfb_controller', 'path_guidance', 'plant_sim', 'disturbance_generator')}
-CTL = 'waiting for safety-ctl'
-PLANT = 'waiting for safety-plant'
-
-
-def waiting(reason: str) -> pytest.MarkDecorator:
-    """Mark a test of a reaction not built yet on the branches (strict: must fail now)."""
-    return pytest.mark.xfail(strict=True, reason=reason)
-
-
 # --- faults ----------------------------------------------------------------------------------
 
 def _corrupt(path: str, value: float) -> Callable[[Any], None]:
@@ -481,7 +472,6 @@ def test_realtime_guidance_reacquires_the_target_after_the_gap(realtime, record_
     assert norm['after'] <= norm['before'] + 2.0
 
 
-@waiting(f'{CTL}: the first command after safe moves 5.7 % of the range (measured twice)')
 def test_realtime_resume_after_the_gap_is_bumpless(realtime, record_property):
     """The first command after the gap is within 5 % of the range of the safe (zero) one.
 
@@ -840,7 +830,6 @@ def test_plant_never_applies_a_command_older_than_command_timeout(plant, record_
     assert max(ages) <= SAFETY.command_timeout
 
 
-@waiting(CTL)
 def test_plant_restarted_controller_starts_from_the_applied_wrench(plant, record_property):
     """Restarted in realtime: first command within 5 % of the range of the applied wrench.
 

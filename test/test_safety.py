@@ -144,4 +144,20 @@ def test_rate_limiter_starts_from_the_applied_wrench_and_releases() -> None:
             for i, limit in enumerate(tau_max):
                 assert abs(out[i] - previous[i]) <= 2.0 * 2 * limit * 0.01 + 1e-9
         steps += 1
-    assert out == [432.0, 50.0, 0.0] and steps == 42   # 832 N at 20 N per step
+    # 832 N at 20 N per step: 41 bound steps (820 N), then 1 s (100 steps) in which the
+    # limit never binds, the first of them reaching 432 N
+    assert out == [432.0, 50.0, 0.0] and steps == 41 + 100
+
+
+def test_rate_limiter_holds_a_seeded_law_that_starts_inside_the_limit() -> None:
+    """A law that starts at the applied wrench and then runs away is still rate-limited.
+
+    The bumpless take-over seeds the law so that its first command is the applied wrench:
+    the limit does not bind on that step, but the law moves away from it afterwards.
+    """
+    limiter = RateLimiter(rate=2.0, tau_max=(1000.0, 300.0, 300.0))
+    limiter.start([0.0, 0.0, 0.0])
+    outs = [limiter.limit(wanted, 0.01)
+            for wanted in ([0.0, 0.0, 0.0], [115.0, 0.7, -5.4], [600.0, 50.0, -90.0])]
+    assert outs == [[0.0, 0.0, 0.0], [40.0, 0.7, -5.4], [80.0, 12.7, -17.4]]
+    assert limiter.active

@@ -64,7 +64,8 @@ SAFETY_PARAMETERS = cv.declare(
     cv.Param('restart_rate_limit', 'double', '1/s',
              'after a (re)start from the applied wrench or from the safe state, each command '
              'component changes by at most this fraction of its actuator range (2 tau_max) '
-             'per second, until the limit no longer binds', **cv.POSITIVE, default=2.0),
+             'per second, until the limit has not bound for 1 s in a row',
+             **cv.POSITIVE, default=2.0),
     cv.Param('diagnostics_period', 'double', 's',
              "period of every node's /diagnostics message", **cv.POSITIVE, high=60.0,
              default=1.0),
@@ -262,15 +263,19 @@ class RateLimiter:
     """Bound the change of a command per second (the bumpless re-entry of docs/safety.md).
 
     Started from the last applied wrench, :meth:`limit` moves each component towards the
-    wanted command by at most ``rate * 2 tau_max * elapsed``; once a step passes the
-    wanted command through unchanged the limiter is done (:attr:`active` False) and stays
-    out of the loop until it is started again.
+    wanted command by at most ``rate * 2 tau_max * elapsed``. It is done (:attr:`active`
+    False, out of the loop until started again) once it has passed the wanted command
+    through unchanged for ``settle`` seconds in a row: a law seeded from the applied wrench
+    (the bumpless take-over) starts inside the limit and moves away from it while the loop
+    re-converges, so "not binding on the first step" is no sign of convergence.
     """
 
-    def __init__(self, rate: float, tau_max: Sequence[float]) -> None:
+    def __init__(self, rate: float, tau_max: Sequence[float], settle: float = 1.0) -> None:
         self.rate = float(rate)
         self.tau_max = tuple(float(v) for v in tau_max)
+        self.settle = float(settle)
         self.last: list[float] | None = None
+        self._free = 0.0     # s the limit has not bound, in a row
 
     @property
     def active(self) -> bool:
@@ -280,6 +285,7 @@ class RateLimiter:
     def start(self, applied: Sequence[float]) -> None:
         """Start limiting from the wrench last applied to the vehicle."""
         self.last = [float(v) for v in applied]
+        self._free = 0.0
 
     def window(self, elapsed: float) -> tuple[list[float], list[float]] | None:
         """Return the (lower, upper) a command may take after ``elapsed`` s, None if inactive.
@@ -311,7 +317,8 @@ class RateLimiter:
             value = min(max(want, last - step), last + step)
             binding = binding or value != want
             out.append(value)
-        self.last = out if binding else None
+        self._free = 0.0 if binding else self._free + max(elapsed, 0.0)
+        self.last = None if self._free >= self.settle else out
         return out
 
 

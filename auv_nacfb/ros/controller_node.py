@@ -43,7 +43,8 @@ Safety (docs/safety.md; ``safety.*`` parameters):
   fixed-period arithmetic. A controller started while ``/auv/wrench_applied`` is being
   published (the plant runs already), or re-entering from ``safe``, starts from the measured
   state and the last applied wrench (``initial_state(..., applied=...)``) and rate-limits its
-  command from that wrench (``safety.restart_rate_limit``) until the limit no longer binds.
+  command from that wrench (``safety.restart_rate_limit``) until the limit has not bound for
+  :data:`REENTRY_SETTLE` (1 s) in a row.
   Started mid-run in lockstep (a first stamp > 0) it waits for a ``wrench_applied`` (the
   plant's step timeout publishes one) before it answers; in realtime it waits up to
   ``safety.input_timeout`` for one. With no publisher of ``/auv/wrench_applied`` in the graph
@@ -56,7 +57,9 @@ Safety (docs/safety.md; ``safety.*`` parameters):
 Counters (diagnostics, and the exit log line): ``answered``, ``repeated``, ``stale`` (a
 path error older than the last answered stamp), ``unanswered`` (a state superseded before
 its partner arrived: in realtime these are deadline misses; in lockstep there are none),
-``deferred`` (pairs not answered while waiting for the applied wrench), ``safe_entries``,
+``deferred`` (pairs not answered while waiting for the applied wrench), ``too_old``
+(realtime: a pair stamped more than ``safety.command_timeout`` before the node clock, whose
+answer no driver would apply: not answered, and not counted as a valid input), ``safe_entries``,
 ``safe_commands``, ``saturated_steps``, ``rate_limited_steps`` and ``refused_<cause>``.
 Stopped by SIGINT before the end of the scenario, the node logs ``stopped early at t =
 ... s`` (its last answered stamp).
@@ -82,6 +85,8 @@ from auv_nacfb.ros.inputs import Input
 
 PAIR_TOLERANCE_NS = 1000   # ns: a double holds wall-clock seconds to ~0.24 us
 ELAPSED_GRID_NS = 100_000    # ns: the elapsed time of a step, rounded to 0.1 ms
+#: s the re-entry rate limit must not bind, in a row, before it leaves the loop.
+REENTRY_SETTLE = 1.0
 MAX_PENDING = 100          # unpaired messages kept per topic
 #: Telemetry the node appends to the controller's: the unsaturated law and the mode index.
 NODE_TELEMETRY = ('tau_u_law', 'tau_q_law', 'tau_r_law', 'mode')
@@ -127,16 +132,18 @@ class ControllerNode(Node):
         self.first_ns: int | None = None    # stamp of the first answered pair
         self.last_msgs: tuple | None = None
         self.counters = {'answered': 0, 'repeated': 0, 'stale': 0, 'unanswered': 0,
-                         'deferred': 0, 'safe_entries': 0, 'safe_commands': 0,
+                         'deferred': 0, 'too_old': 0, 'safe_entries': 0, 'safe_commands': 0,
                          'saturated_steps': 0, 'rate_limited_steps': 0}
         self.mode = 'starting'
+        self.last_command_at: float | None = None   # time.monotonic() of the last command
         self.fault_reason = ''
         self.created = time.monotonic()
         self.last_pair = self.created         # monotonic time of the last valid pair
         self.safe_since = 0.0
         self.waiting_since: float | None = None   # first pair deferred for wrench_applied
         self.applied: tuple[list[float], float] | None = None   # (tau, monotonic time)
-        self.limiter = RateLimiter(self.safety.restart_rate_limit, self.tau_max)
+        self.limiter = RateLimiter(self.safety.restart_rate_limit, self.tau_max,
+                                   settle=REENTRY_SETTLE)
         self.refusals = RefusalLog(self.safety.log_throttle)
         self.inputs = {key: Input(self, key, self.safety, self.refusals,
                                   check_future=self.realtime)
@@ -248,6 +255,13 @@ class ControllerNode(Node):
 
     def on_pair(self, ns: int, state: list[float], err: Any) -> None:
         """Answer a valid (odometry, path error) pair as the mode says."""
+        if self.realtime and (self.get_clock().now().nanoseconds - ns
+                              > self.safety.command_timeout * conv.NS_PER_S):
+            # its answer could not be applied (a driver applies nothing older than
+            # command_timeout); a backlog after a (re)start would otherwise be stepped through
+            # in a burst that the re-entry rate limit, counted in stamp time, cannot bound
+            self.counters['too_old'] += 1
+            return
         now = time.monotonic()
         self.last_pair = now
         if self.mode == 'fault':
@@ -285,6 +299,7 @@ class ControllerNode(Node):
         if start is not None:
             self.limiter.start(start)
         self.last_ns = None          # the first step integrates over sim.dt
+        self.last_command_at = None  # ... and moves the rate limit by one sim.dt
         t = conv.seconds_from_ns(ns)
         source = ('the applied wrench [' + ', '.join(f'{v:.1f}' for v in start) + ']'
                   if start is not None else 'rest (fresh run)')
@@ -352,7 +367,12 @@ class ControllerNode(Node):
         dt = None if elapsed_ns == self.step_ns else min(
             conv.seconds_from_ns(elapsed_ns), self.safety.max_elapsed)
         elapsed = self.dt if dt is None else dt
-        limits = self.limiter.window(elapsed)
+        # the re-entry rate limit counts the wall time between two commands as well in
+        # realtime: a backlog answered in a burst must not pass it in a few milliseconds
+        limit_elapsed = elapsed
+        if self.realtime and self.limiter.active and self.last_command_at is not None:
+            limit_elapsed = min(elapsed, time.monotonic() - self.last_command_at)
+        limits = self.limiter.window(limit_elapsed)
         try:
             z, tau, telemetry = self.controller.step(self.z, state, err, dt, limits)
             bad = first_non_finite(z, tau, telemetry)
@@ -364,7 +384,7 @@ class ControllerNode(Node):
         command, clipped = bounded_command(tau.tolist(), self.tau_max)
         if self.limiter.active:
             self.counters['rate_limited_steps'] += 1
-            command = self.limiter.limit(command, elapsed)
+            command = self.limiter.limit(command, limit_elapsed)
         self.counters['saturated_steps'] += int(clipped)
         self.z = z
         self.last_ns = ns
@@ -376,6 +396,7 @@ class ControllerNode(Node):
                               float(MODES.index(self.mode))]))
         self.cmd_pub.publish(self.last_msgs[0])
         self.state_pub.publish(self.last_msgs[1])
+        self.last_command_at = time.monotonic()
         self.counters['answered'] += 1
 
     # --- diagnostics and exit -----------------------------------------------------------------
