@@ -10,6 +10,8 @@ and nacfb_controller run unchanged, in realtime mode (no /clock), as on a vehicl
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from contract_driver import StandInDriver
@@ -39,8 +41,13 @@ def test_guidance_and_controller_drive_a_stand_in_vehicle(ros):
                            scenario.sim.initial_state)
     ros.wait_matched(driver.publisher, 2)
     ros.wait_matched(driver.subscription, 1)
+    # A real driver stamps with the system clock at its own fixed rate (docs/vehicle-driver.md;
+    # the controller answers nothing older than safety.command_timeout): step k is stamped
+    # t0 + k dt and published at that wall time, then the driver waits for its answer.
+    t0 = ros.node.get_clock().now().nanoseconds + 100_000_000
     for k in range(STEPS):
-        ns = k * DT_NS
+        ns = t0 + k * DT_NS
+        time.sleep(max(0.0, (ns - ros.node.get_clock().now().nanoseconds) / 1e9))
         ros.publish_until([(driver.publisher, driver.odometry(ns))],
                           lambda ns=ns: ns in driver.commands, f'wrench_cmd for step {k}',
                           timeout=10.0, period=0.5)

@@ -44,12 +44,11 @@ Safety (docs/safety.md; ``safety.*`` parameters):
   published (the plant runs already), or re-entering from ``safe``, starts from the measured
   state and the last applied wrench (``initial_state(..., applied=...)``) and rate-limits its
   command from that wrench (``safety.restart_rate_limit``) until the limit has not bound for
-  :data:`REENTRY_SETTLE` (1 s) in a row.
-  Started mid-run in lockstep (a first stamp > 0) it waits for a ``wrench_applied`` (the
-  plant's step timeout publishes one) before it answers; in realtime it waits up to
-  ``safety.input_timeout`` for one. With no publisher of ``/auv/wrench_applied`` in the graph
-  (a driver that does not publish it) it starts at once, rate-limited from zero. A fresh
-  lockstep run (t = 0, nothing applied yet) is the
+  :data:`REENTRY_SETTLE` (1 s) in a row. Started mid-run in lockstep (a first stamp > 0) it
+  waits for a ``wrench_applied`` (the plant's step timeout publishes one) before it answers; in
+  realtime it waits up to ``safety.input_timeout`` for one. With no publisher of
+  ``/auv/wrench_applied`` in the graph (a driver that does not publish it) it starts at once,
+  unlimited, as the batch run does. A fresh lockstep run (t = 0, nothing applied yet) is the
   batch run.
 * **Diagnostics** on ``/diagnostics`` (``ros.diagnostics.Reporter``): OK when active, WARN
   when starting or safe, ERROR in fault, at once on a change of mode.
@@ -293,8 +292,12 @@ class ControllerNode(Node):
                   now: float) -> None:
         """(Re)start the controller from the measured state and the applied wrench."""
         start = applied
-        if applied is None and (self.realtime or self.mode == 'safe'):
-            start = list(SAFE_COMMAND)   # unknown: from what the node last asked for, or rest
+        applied_published = self.count_publishers(conv.topic('wrench_applied').name) > 0
+        if applied is None and (self.mode == 'safe' or (self.realtime and applied_published)):
+            # unknown: from what the node last asked for, or rest. With no publisher of
+            # wrench_applied at all (a fresh run on a driver without it) the law starts as
+            # in the batch run, like a fresh lockstep run.
+            start = list(SAFE_COMMAND)
         self.z = self.controller.initial_state(state, err, applied)
         if start is not None:
             self.limiter.start(start)
