@@ -48,6 +48,7 @@ from contract_driver import (
     values,
     wrench,
 )
+from rclpy.serialization import serialize_message
 
 from auv_nacfb.config import resolve_config
 from auv_nacfb.core.safety import SafetySettings
@@ -530,7 +531,9 @@ def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> Record:
         own: list[Any] = []     # the injector's messages, echoed to the probe's subscription
 
         def on_odom(msg: Any) -> None:
-            if any(msg == sent for sent in own):
+            # compared as bytes: a NaN field makes ``msg == sent`` False for its own echo
+            raw = serialize_message(msg)
+            if any(raw == sent for sent in own):
                 return
             ns = stamp_ns(msg)
             record.odometry.append((time.monotonic(), ns))
@@ -544,7 +547,7 @@ def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> Record:
                 else:
                     state = _state_of(msg)
                     message = bad_odometry(FAULTS[name], state, ns)
-                    own.append(message)
+                    own.append(serialize_message(message))
                     injector.publish(message)
                 record.injected[name] = (time.monotonic(), ns)
 
@@ -555,8 +558,10 @@ def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> Record:
                                         f'sim.step_timeout:={STEP_TIMEOUT}',
                                         f'safety.max_step_timeouts:={MAX_STEP_TIMEOUTS}',
                                         'sim.wait_for_odom_subscribers:=4'])
-        for endpoint in (injector, bad_cmd):
-            ros.wait_matched(endpoint, 1)
+        # every reader: guidance, controller, disturbance generator and the probe's own
+        # subscription (odom); plant_sim and the probe's listener (wrench_cmd)
+        ros.wait_matched(injector, 4)
+        ros.wait_matched(bad_cmd, 2)
         for sub in (odom_sub, *subs):
             ros.wait_matched(sub, 1)
 
@@ -753,7 +758,7 @@ def test_lockstep_run_leaves_no_process(lockstep):
 
 # --- the realtime plant: a SIGKILLed and restarted controller ----------------------------------
 
-PLANT_DURATION = 9.0      # s
+PLANT_DURATION = 20.0     # s: room for the restarted controller to rematch (seconds, at times)
 KILL_AFTER, DOWN_FOR = 2.5, 1.5   # s of wall time after the first command
 
 
