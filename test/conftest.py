@@ -21,6 +21,18 @@ def ros(tmp_path, monkeypatch):
 
 
 @pytest.fixture
+def demo(tmp_path):
+    """Start the demo launch (``ros_harness.DemoLaunch``); kill what is left of it, by PID."""
+    from ros_harness import DemoLaunch
+
+    launch = DemoLaunch(tmp_path)
+    try:
+        yield launch
+    finally:
+        launch.close()
+
+
+@pytest.fixture
 def no_odom_bag(tmp_path: Path) -> Path:
     """Return a valid rosbag2 directory holding only /auv/run_info."""
     from rosbags.rosbag2 import StoragePlugin, Writer

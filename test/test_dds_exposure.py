@@ -9,11 +9,9 @@ from __future__ import annotations
 
 import signal
 import time
-from collections.abc import Iterator
 
 import pytest
 from ros_harness import (
-    DemoLaunch,
     ip_sockets,
     is_loopback,
     loopback_only_env,
@@ -52,16 +50,6 @@ def test_a_node_started_with_the_profile_binds_no_ip_socket_and_without_it_binds
     assert any(address == '0.0.0.0' for _, address, _ in without), without
     assert _exposed(profiled.popen.pid) == []
     assert with_profile == []     # no IP socket at all, loopback included
-
-
-@pytest.fixture
-def demo(tmp_path) -> Iterator[DemoLaunch]:
-    """Start the demo launch; kill whatever is left of it afterwards, by PID."""
-    launch = DemoLaunch(tmp_path)
-    try:
-        yield launch
-    finally:
-        launch.close()
 
 
 def test_the_demo_launch_connects_its_graph_with_no_node_exposed(demo):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from ros_harness import claim_domain, remove_orphaned_shm, shm_files
+from ros_harness import children_of, claim_domain, is_alive, remove_orphaned_shm, shm_files
 from rosbags.highlevel import AnyReader
 
 from auv_nacfb.bag.reader import read_run_bag, read_with_mcap
@@ -21,30 +21,6 @@ pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH_FILE = REPO / 'config' / 'paper_spiral.launch.yaml'
-
-
-def _children(pid: int) -> set[int]:
-    """PIDs whose parent is ``pid`` (from /proc)."""
-    found = set()
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / 'stat').read_text()
-        except OSError:
-            continue
-        if int(stat.rsplit(')', 1)[1].split()[1]) == pid:
-            found.add(int(entry.name))
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    stat = Path(f'/proc/{pid}/stat')
-    return stat.exists() and ') Z' not in stat.read_text()
 
 
 def test_sigint_to_launch_leaves_a_complete_readable_bag_and_no_process(tmp_path):
@@ -68,7 +44,7 @@ def test_sigint_to_launch_leaves_a_complete_readable_bag_and_no_process(tmp_path
             assert time.monotonic() < deadline, 'the graph never connected:\n' + log.read_text()
             time.sleep(0.2)
         time.sleep(3.0)                  # a few hundred steps
-        children = _children(launcher.pid)
+        children = children_of(launcher.pid)
         assert len(children) == 5, log.read_text()
         launcher.send_signal(signal.SIGINT)
         code = launcher.wait(60.0)
@@ -77,13 +53,13 @@ def test_sigint_to_launch_leaves_a_complete_readable_bag_and_no_process(tmp_path
             launcher.kill()
             launcher.wait(10.0)
         for pid in children:
-            if _alive(pid):
+            if is_alive(pid):
                 os.kill(pid, signal.SIGKILL)
         remove_orphaned_shm(shm_before)
         lock.close()
     output = log.read_text()
     assert code == 130, output
-    assert not [pid for pid in children if _alive(pid)], output
+    assert not [pid for pid in children if is_alive(pid)], output
     for node in ('bag_recorder', 'disturbance_generator', 'path_guidance', 'nacfb_controller',
                  'plant_sim'):
         assert re.search(rf'\[launch\] {node} (stopped|exited).*code 0', output), output

@@ -13,7 +13,6 @@ import os
 import re
 import signal
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -28,16 +27,6 @@ pytestmark = pytest.mark.ros
 EXIT_WITHIN_S = 2.0     # the nodes must be gone this long after the launcher is SIGKILLed
 ORDER = ('plant_sim', 'nacfb_controller', 'path_guidance', 'disturbance_generator',
          'bag_recorder')  # reverse file order
-
-
-@pytest.fixture
-def demo(tmp_path) -> Iterator[DemoLaunch]:
-    """Start the demo launch; kill whatever is left of it afterwards, by PID."""
-    launch = DemoLaunch(tmp_path)
-    try:
-        yield launch
-    finally:
-        launch.close()
 
 
 def _their_shm_files(demo: DemoLaunch, nodes: set[int]) -> set[Path]:
