@@ -2,17 +2,18 @@
 
 The ROS convention (diagnostic_msgs/DiagnosticArray on ``/diagnostics``, read by
 rqt_robot_monitor, Foxglove's diagnostics panels and diagnostic_aggregator): each node
-publishes one :class:`~diagnostic_msgs.msg.DiagnosticStatus` named ``auv_nacfb/<node>``
-with hardware id ``auv_nacfb``, its level (OK, WARN, ERROR), a one-line message and its
-counters as key/value pairs (answered, refused by cause, timeouts, deadline misses,
-saturation, the controller's mode, ...). The node supplies a function returning
+publishes one :class:`~diagnostic_msgs.msg.DiagnosticStatus` named ``auv_nacfb/<node>`` with
+hardware id ``auv_nacfb``, its level (OK, WARN, ERROR), a one-line message and its counters as
+key/value pairs (answered, refused by cause, timeouts, deadline misses, saturation, the
+controller's mode, ..., and the process id ``pid``). The node supplies a function returning
 ``(level, message, values)``; :class:`Reporter` calls it on a steady-clock timer of
-``safety.diagnostics_period`` and publishes at once on :meth:`Reporter.publish_now`
-(a change of mode).
+``safety.diagnostics_period`` and publishes at once on :meth:`Reporter.publish_now` (a change
+of mode).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -68,6 +69,7 @@ class Reporter:
         self.node = node
         self.status = status
         self.name = status_name(node.get_name())
+        self.pid = os.getpid()
         self.pub = conv.publisher(node, 'diagnostics')
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.timer = node.create_timer(period, self.publish_now, clock=self.steady)
@@ -75,5 +77,6 @@ class Reporter:
     def publish_now(self) -> None:
         """Publish the current status (also called by the node on a change of mode)."""
         level, message, values = self.status()
+        values = {**values, 'pid': self.pid}   # which process: a restarted node is a new one
         self.pub.publish(diagnostic_array(self.node.get_clock().now().nanoseconds, self.name,
                                           level, message, values))
