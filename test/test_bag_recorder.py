@@ -318,7 +318,9 @@ def test_sigint_closes_a_complete_bag_with_every_message(tmp_path, publisher, re
     ] + [(2, '9')]
     # at the last /clock the recorder had taken (topics are taken in turns: before or after)
     times = [t for t, _ in plant]
-    assert times == sorted(times) and 0 <= times[0] and times[-1] == steps[-1]
+    # (the final status may be taken before the last few /clock messages: up to 0.1 s early)
+    assert times == sorted(times) and 0 <= times[0]
+    assert steps[-1] - 100_000_000 <= times[-1] <= steps[-1]
 
 
 def read_run_bag_metadata(bag: Path) -> str:
