@@ -549,8 +549,14 @@ def handshake(ros: Any, record: Record, injector: Any, echoes: list[bytes]) -> N
             injector.publish(message)
             sent = time.monotonic()
         ros.spin_for(0.05)
-    for node, count in counts.items():
-        record.baseline[(node, 'frame_id')] = count
+    # the last ones sent may still be on their way: the baseline is taken once every reader
+    # has published its diagnostics again, past the last send and the delivery
+    settled = time.monotonic() + 0.2
+    ros.spin_until(lambda: all(any(t > settled and name == NODE_STATUS[node]
+                                   for t, name, *_ in record.diagnostics)
+                               for node in READERS), 10.0, "the readers' diagnostics")
+    for node in READERS:
+        record.baseline[(node, 'frame_id')] = refusal_count(record.status(node), 'frame_id')
 
 
 def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> Record:
