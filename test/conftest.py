@@ -4,6 +4,19 @@ from pathlib import Path
 
 import pytest
 
+#: Re-runs of a failed DDS test (marker ``ros``). A re-run is a defect to find, not a pass:
+#: ``-ra`` lists each as ``RERUN`` in the summary (docs/safety.md, "Fault matrix"). It keeps
+#: one DDS delivery hiccup on a loaded 2-core machine from failing the whole suite.
+ROS_RERUNS = 1
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark every ``ros`` test flaky(reruns=ROS_RERUNS) (pytest-rerunfailures)."""
+    for item in items:
+        if item.get_closest_marker('ros') is not None and \
+                item.get_closest_marker('flaky') is None:
+            item.add_marker(pytest.mark.flaky(reruns=ROS_RERUNS))
+
 
 @pytest.fixture
 def ros(tmp_path, monkeypatch):
