@@ -30,8 +30,8 @@ $(VENV)/.installed: requirements.txt setup.py setup.cfg package.xml auv_nacfb/__
 
 venv: $(VENV)/.installed  ## create or update the virtualenv (pinned requirements + package)
 
-demo: venv  ## run the paper's spiral through the ROS 2 node graph into runs/demo (LIVE=1: + Foxglove)
-	$(VENV)/bin/auv-nacfb demo --out runs/demo$(if $(LIVE), --live)
+demo: venv  ## the paper's spiral through the ROS 2 node graph into runs/demo (LIVE=1, ARRANGEMENT=separate)
+	$(VENV)/bin/auv-nacfb demo --out runs/demo$(if $(LIVE), --live)$(if $(ARRANGEMENT), --arrangement $(ARRANGEMENT))
 
 demo-two: venv  ## two vehicles (NACFB, SMC) in one graph into runs/two_vehicles (LIVE=1: + Foxglove)
 	$(VENV)/bin/auv-nacfb demo --two-vehicles --out runs/two_vehicles$(if $(LIVE), --live)

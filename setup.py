@@ -17,6 +17,7 @@ ROS_EXECUTABLES = [
     'disturbance_generator = auv_nacfb.ros.disturbance_node:main',
     'bag_recorder = auv_nacfb.ros.bag_recorder:main',
     'foxglove_bridge = auv_nacfb.ros.foxglove_bridge:main',
+    'component_container = auv_nacfb.ros.container:main',
 ]
 # ----------------------------------------------------------------------------------------------
 

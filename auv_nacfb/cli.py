@@ -60,6 +60,9 @@ def _parser() -> argparse.ArgumentParser:
                       f'{TWO_VEHICLES_OUT})')
     demo.add_argument('--duration', type=float,
                       help='--two-vehicles: simulated time in s (default: sim.duration, 200)')
+    demo.add_argument('--arrangement', choices=('composed', 'separate'), default='composed',
+                      help='composed (default): plant, guidance, controller and disturbance in '
+                           'one component_container process; separate: a process each')
     demo.add_argument('--live', action='store_true',
                       help='also start foxglove_bridge: watch the run live in Foxglove on '
                       'ws://127.0.0.1:8765 (docs/foxglove.md)')
@@ -134,12 +137,19 @@ def _demo(args: argparse.Namespace) -> int:
     from auv_nacfb.experiment import graph_demo
     try:
         summary = graph_demo(args.out, args.controller, figures=not args.no_figures,
-                             overwrite=overwrite, live=args.live)
+                             overwrite=overwrite, live=args.live,
+                             arrangement=args.arrangement)
     except RuntimeError as exc:
         print(f'auv-nacfb demo: {exc}', file=sys.stderr)
         return EXIT_RUN_STOPPED
     _print_summary(summary)
     eq = summary.metrics['equivalence']
+    graph = summary.metrics['graph']
+    rate = graph.get('steps_per_s')
+    if rate:
+        print(f"ROS graph ({graph['arrangement']}): {rate:.0f} steps/s "
+              f"({graph['real_time_factor']:.1f}x real time), "
+              f"{graph['steps']} steps in {graph['wall_s']:.2f} s wall")
     print(f"ROS graph vs in-process run: max position difference "
           f"{eq['max_position_difference_m']:.3g} m over {eq['rows_compared']} steps")
     return EXIT_OK if summary.status == 'ok' else EXIT_RUN_STOPPED

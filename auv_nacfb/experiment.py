@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 import time
 from collections.abc import Mapping, Sequence
@@ -177,11 +178,39 @@ def max_position_difference(a, b) -> float:
     return float(np.max(np.sqrt(np.sum(diff * diff, axis=1)))) if n else math.nan
 
 
+#: plant_sim's last line: ``finished: N steps (t = T s) in W s wall (R steps/s); ...``.
+_PLANT_RATE = re.compile(r'\[[\w./]*plant_sim\]: finished: (\d+) steps .* in ([\d.]+) s wall '
+                         r'\((\d+) steps/s\)')
+
+
+class _RateTee:
+    """Pass the launcher's output on to ``stream``; keep plant_sim's steps per second."""
+
+    def __init__(self, stream) -> None:
+        self.stream = stream
+        self.steps_per_s: float | None = None
+        self.steps = 0
+        self.wall_s: float | None = None
+
+    def write(self, text: str) -> int:
+        match = _PLANT_RATE.search(text)
+        if match:
+            self.steps, wall = int(match.group(1)), float(match.group(2))
+            self.wall_s = wall
+            self.steps_per_s = self.steps / wall if wall > 0 else None
+        return self.stream.write(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+
 def _run_launch_file(relative: str, arguments: Sequence[str], out: Path, stream,
-                     live: bool) -> float:
+                     live: bool, speed: dict | None = None) -> float:
     """Run the package's launch file ``relative`` recording into ``out/bag``; return its wall s.
 
     ``arguments`` are further ``name:=value`` launch arguments; ``live`` adds the bridge.
+    ``speed``, if given, receives plant_sim's figures: ``steps``, ``wall_s`` (first step to
+    the last, as the plant measured them) and ``steps_per_s``.
 
     Raises
     ------
@@ -195,9 +224,12 @@ def _run_launch_file(relative: str, arguments: Sequence[str], out: Path, stream,
     launch.add_arguments(parser)
     args = parser.parse_args([*(['--live'] if live else []), str(find_share_file(relative)),
                               f'bag_path:={out / "bag"}', *arguments])
+    tee = _RateTee(stream)
     t0 = time.perf_counter()
-    code = launch.run(args, out=stream)
+    code = launch.run(args, out=tee)
     wall = time.perf_counter() - t0
+    if speed is not None:
+        speed.update(steps=tee.steps, wall_s=tee.wall_s, steps_per_s=tee.steps_per_s)
     if code != 0:
         raise RuntimeError(f'the node graph did not finish cleanly (launch exit code {code}); '
                            f'see the log above; a partial bag may be in {out / "bag"}')
@@ -232,15 +264,23 @@ def _graph_run_metrics(bag_dir: Path, scenario: Scenario, config: dict, controll
     return bag, metrics, wall
 
 
+#: How the graph's nodes are spread over processes (``composed:=`` of the launch file).
+ARRANGEMENTS = ('composed', 'separate')
+
+
 def graph_demo(out: str | Path, controller: str = 'nacfb', figures: bool = True,
-               stream=None, overwrite: bool = True, live: bool = False) -> RunSummary:
+               stream=None, overwrite: bool = True, live: bool = False,
+               arrangement: str = 'composed') -> RunSummary:
     """Run the paper's scenario through the ROS 2 node graph into ``out``.
 
     ``auv-nacfb launch launch/paper_spiral.launch.yaml`` starts plant_sim, path_guidance,
-    nacfb_controller, disturbance_generator and bag_recorder, each its own process, in
-    lockstep simulated time; the bag lands in ``out/bag``. Then, as for ``sim``, metrics.json
-    and the figures are computed from the bag, and the same configuration is run in-process
-    to report how far the two trajectories are apart (``equivalence`` in metrics.json).
+    nacfb_controller, disturbance_generator and bag_recorder in lockstep simulated time:
+    ``arrangement`` 'composed' runs the first four in one ``component_container`` process
+    (``composed:=true``), 'separate' each in its own; the recorder has its own process
+    either way. metrics.json's ``graph`` holds the arrangement and plant_sim's steps per
+    second (first step to last, wall). The bag lands in ``out/bag``. Then, as for ``sim``,
+    metrics.json and the figures are computed from the bag, and the same configuration is
+    run in-process to report how far the two trajectories are apart (``equivalence``).
     ``live``: also start ``foxglove_bridge`` (``auv-nacfb launch --live``, docs/foxglove.md).
     """
     import sys
@@ -250,14 +290,21 @@ def graph_demo(out: str | Path, controller: str = 'nacfb', figures: bool = True,
     scenario = Scenario.from_config(config)  # validate before anything starts or is removed
     out = Path(out)
     prepare_out_dir(out, overwrite=overwrite)
-    wall = {'graph': _run_launch_file(DEMO_LAUNCH_FILE, [f'controller_type:={controller}'],
-                                      out, stream, live)}
+    if arrangement not in ARRANGEMENTS:
+        raise ValueError(f'arrangement {arrangement!r}: must be one of {", ".join(ARRANGEMENTS)}')
+    speed: dict = {}
+    wall = {'graph': _run_launch_file(
+        DEMO_LAUNCH_FILE, [f'controller_type:={controller}',
+                           f'composed:={str(arrangement == "composed").lower()}'],
+        out, stream, live, speed)}
     with staged_entries(out, RUN_ARTEFACTS_ORDER) as stage:
         _write_config(stage / 'config.yaml', config)
         bag, metrics, run_wall = _graph_run_metrics(
             out / 'bag', scenario, config, controller,
             'auv-nacfb sim (in-process) with the same configuration and seed')
         wall.update(run_wall)
+        metrics['graph'] = {'arrangement': arrangement, **speed, 'real_time_factor': (
+            speed['steps_per_s'] * scenario.sim.dt if speed.get('steps_per_s') else None)}
         paths = _finish_run_dir(stage, bag, metrics, controller, scenario, wall, figures)
     return RunSummary(out, metrics, [out / 'figures' / path.name for path in paths],
                       metrics['status'])

@@ -93,7 +93,7 @@ def test_the_demo_launch_file_parses_into_the_five_nodes():
                      'nacfb_controller', 'plant_sim']
     assert [n.name for n in description.nodes if n.on_exit_shutdown] == ['plant_sim']
     assert description.values == {'bag_path': 'runs/graph/bag', 'controller_type': 'nacfb',
-                                  'duration': '200.0'}
+                                  'duration': '200.0', 'composed': 'false'}
     files = [str(SHARE / name) for name in DEFAULT_CONFIG_FILES]   # the CLI's files
     for node in description.nodes:
         assert node.package == 'auv_nacfb' and node.executable == node.name
@@ -200,7 +200,7 @@ def test_set_env_applies_to_the_nodes_after_it_and_the_last_value_wins():
         (), (('LOG', 'debug'), ('PROFILE', f'{SHARE}/config/x.xml')),
         (('PROFILE', f'{SHARE}/config/x.xml'), ('LOG', 'info'))]
     assert description.nodes[2].shell_line('/bin/after') == \
-        f'PROFILE={SHARE}/config/x.xml LOG=info /bin/after --ros-args -r __node:=after'
+        f'PROFILE={SHARE}/config/x.xml LOG=info /bin/after --ros-args'   # no name: no rename
 
 
 @pytest.mark.parametrize('value, text', [
@@ -228,7 +228,8 @@ UNSUPPORTED = [
      'variable name'),
     ('launch:\n- set_env: {name: A, value: b, scope: x}\n', "unsupported key 'scope'"),
     (_node('respawn: true\n'), "entry 1 (node): unsupported key 'respawn'"),
-    (_node('if: $(var x)\n'), "unsupported key 'if'"),
+    (_node('if: maybe\n'), "key 'if': 'maybe' is not a condition (true, false, 1 or 0"),
+    (_node('unless: $(var x)\n'), "key 'unless': $(var x): no such launch argument"),
     (_node('env: [{name: A, value: b}]\n'), "unsupported key 'env'"),
     (_node('output: log\n'), "entry 1 (node) 'plant_sim': key 'output': 'log' is not "
      'supported'),
@@ -260,6 +261,19 @@ UNSUPPORTED = [
      "entry 2 (node) 'plant': a node /v1/plant is declared twice"),
     (_node('namespace: v1/9x\n'), "key 'namespace': '/v1/9x' is not a ROS namespace"),
 ]
+
+
+def test_if_and_unless_choose_the_nodes_launched_as_launch_conditions_do():
+    """if/unless after substitution: true/1 or false/0, any case; a skipped name is free."""
+    text = ('launch:\n- arg: {name: c, default: \'false\'}\n'
+            '- node: {pkg: auv_nacfb, exec: a, name: x, if: $(var c)}\n'
+            '- node: {pkg: auv_nacfb, exec: b, name: x, unless: $(var c)}\n'
+            '- node: {pkg: auv_nacfb, exec: d, if: \'1\', unless: \'FALSE\'}\n')
+    assert [n.executable for n in parse_launch_text(text, 'c.launch.yaml').nodes] == ['b', 'd']
+    chosen = parse_launch_text(text, 'c.launch.yaml', {'c': 'True'}).nodes
+    assert [n.executable for n in chosen] == ['a', 'd']
+    assert chosen[0].ros_arguments() == ['--ros-args', '-r', '__node:=x']
+    assert chosen[1].ros_arguments() == ['--ros-args']      # no name given: not renamed
 
 
 @pytest.mark.parametrize('text, message', UNSUPPORTED)

@@ -24,21 +24,23 @@ with exactly one key:
     ``{name: N, value: V}`` -> ``-p N:=V``, in order), ``remap`` (a list of
     ``{from: A, to: B}`` -> ``-r A:=B``), ``args`` and ``ros_args`` (strings split like a
     shell), ``on_exit`` (only ``shutdown``), ``sigterm_timeout`` and ``sigkill_timeout``
-    (s, defaults 5 and 5, as launch).
+    (s, defaults 5 and 5, as launch), ``if`` and ``unless`` (launch's IfCondition and
+    UnlessCondition: ``true``/``1`` or ``false``/``0`` after substitution, e.g.
+    ``if: $(var composed)``; a node whose condition fails is not launched).
 
 Substitutions, in any string value: ``$(var NAME)`` (a declared arg) and
 ``$(find-pkg-share PKG)`` (for ``auv_nacfb``: the source tree or the installed share
 directory, see :func:`auv_nacfb.locate.share_directory`; another package through the
 ament index). Nested substitutions are not supported.
 
-Anything else (``include``, ``group``, ``executable``, ``let``, ``unset_env``, ``if``/
-``unless``, other node keys, other substitutions) is an error naming the file, the entry
+Anything else (``include``, ``group``, ``executable``, ``let``, ``unset_env``, conditions
+on other entries, other node keys, other substitutions) is an error naming the file, the entry
 and the key: exit code 2.
 
 Executables: ``pkg: auv_nacfb, exec: X`` is found by :func:`auv_nacfb.locate.find_executable`
 (the ament index's ``<prefix>/lib/auv_nacfb/X``, ``<sys.prefix>/lib/auv_nacfb/X``, the console
 script ``<sys.prefix>/bin/X``; :func:`resolve_executable`). A node runs
-as ``X [args] --ros-args -r __node:=NAME [-r __ns:=NS] [--params-file F | -p N:=V ...]
+as ``X [args] --ros-args [-r __node:=NAME] [-r __ns:=NS] [--params-file F | -p N:=V ...]
 [-r A:=B ...] [ros_args]`` (:meth:`NodeSpec.command`), with the ``set_env`` variables
 before it in ``NodeSpec.env``.
 """
@@ -65,7 +67,9 @@ ENTRY_KINDS = ('arg', 'set_env', 'node')
 ARG_KEYS = ('name', 'default', 'description', 'choice')
 SET_ENV_KEYS = ('name', 'value')
 NODE_KEYS = ('pkg', 'exec', 'name', 'namespace', 'output', 'param', 'remap', 'args',
-             'ros_args', 'on_exit', 'sigterm_timeout', 'sigkill_timeout')
+             'ros_args', 'on_exit', 'sigterm_timeout', 'sigkill_timeout', 'if', 'unless')
+#: launch's condition values (IfCondition / UnlessCondition, case-insensitive).
+CONDITION_VALUES = {'true': True, '1': True, 'false': False, '0': False}
 OUTPUT_VALUES = ('screen', 'both')
 SUBSTITUTIONS = ('var', 'find-pkg-share')
 _NAME = re.compile(r'^[A-Za-z_][A-Za-z0-9_]*$')
@@ -95,7 +99,9 @@ class NodeSpec:
     ``params`` holds ``('file', path)`` and ``('value', name, text)`` items in file order;
     ``text`` is the value as a YAML string for ``-p name:=text``. ``env`` holds the
     ``(name, value)`` pairs of the ``set_env`` entries before the node, added to the
-    node's environment.
+    node's environment. ``renamed``: the entry gave ``name``, so the node is renamed
+    (``-r __node:=NAME``, as launch_ros); without it ``name`` is the executable's name,
+    used only by the launcher (a ``component_container`` must not rename its nodes).
     """
 
     package: str
@@ -110,6 +116,7 @@ class NodeSpec:
     sigterm_timeout: float = DEFAULT_SIGTERM_TIMEOUT
     sigkill_timeout: float = DEFAULT_SIGKILL_TIMEOUT
     env: tuple[tuple[str, str], ...] = ()
+    renamed: bool = True
 
     @property
     def label(self) -> str:
@@ -118,7 +125,7 @@ class NodeSpec:
 
     def ros_arguments(self) -> list[str]:
         """Return the ``--ros-args ...`` part of the command line."""
-        out = ['--ros-args', '-r', f'__node:={self.name}']
+        out = ['--ros-args'] + (['-r', f'__node:={self.name}'] if self.renamed else [])
         if self.namespace:
             out += ['-r', f'__ns:={self.namespace}']
         for item in self.params:
@@ -366,8 +373,22 @@ def _parse_set_env(body: Any, ctx: _Context, where: str) -> tuple[str, str]:
     return name, _string(body['value'], ctx, f"{where} '{name}'", 'value')
 
 
+def _condition(body: Mapping[str, Any], ctx: _Context, where: str) -> bool:
+    """Whether a node entry is launched: its ``if`` true and its ``unless`` false."""
+    active = True
+    for key, wanted in (('if', True), ('unless', False)):
+        if key not in body:
+            continue
+        text = _string(body[key], ctx, where, key)
+        if text.lower() not in CONDITION_VALUES:
+            raise ctx.error(where, f"key '{key}': {text!r} is not a condition (true, false, "
+                            '1 or 0, as launch)')
+        active = active and CONDITION_VALUES[text.lower()] == wanted
+    return active
+
+
 def _parse_node(body: Any, ctx: _Context, where: str, names: set[str],
-                env: Mapping[str, str]) -> NodeSpec:
+                env: Mapping[str, str]) -> NodeSpec | None:
     body = _mapping(body, ctx, where, NODE_KEYS)
     for required in ('pkg', 'exec'):
         if required not in body:
@@ -396,10 +417,12 @@ def _parse_node(body: Any, ctx: _Context, where: str, names: set[str],
             raise ctx.error(where, f"key 'namespace': {namespace!r} is not a ROS namespace "
                             '(names of letters, digits and _ separated by /)')
     full_name = f'{namespace}/{name}' if namespace else f'/{name}'
-    if full_name in names:
+    active = _condition(body, ctx, where)
+    if active and full_name in names:
         raise ctx.error(where, f'a node {full_name} is declared twice (the launcher names '
                         'its output and its shutdown order by node name)')
-    names.add(full_name)
+    if active:
+        names.add(full_name)
     split = {}
     for key in ('args', 'ros_args'):
         try:
@@ -407,14 +430,16 @@ def _parse_node(body: Any, ctx: _Context, where: str, names: set[str],
                 if key in body else ()
         except ValueError as exc:
             raise ctx.error(where, f"key '{key}': {exc}") from None
-    return NodeSpec(
+    spec = NodeSpec(
         package=package, executable=executable, name=name, namespace=namespace,
+        renamed='name' in body,
         params=_parse_params(body['param'], ctx, where) if 'param' in body else (),
         remaps=_parse_remaps(body['remap'], ctx, where) if 'remap' in body else (),
         args=split['args'], ros_args=split['ros_args'], on_exit_shutdown=on_exit,
         sigterm_timeout=_timeout(body, 'sigterm_timeout', ctx, where, DEFAULT_SIGTERM_TIMEOUT),
         sigkill_timeout=_timeout(body, 'sigkill_timeout', ctx, where, DEFAULT_SIGKILL_TIMEOUT),
         env=tuple(env.items()))
+    return spec if active else None
 
 
 def parse_launch_text(text: str, path: str | Path, overrides: Mapping[str, str] | None = None,
@@ -473,7 +498,9 @@ def parse_launch_text(text: str, path: str | Path, overrides: Mapping[str, str] 
             env.pop(name, None)  # the later value wins, and comes last
             env[name] = value
         else:
-            nodes.append(_parse_node(entry[kind], ctx, where, names, env))
+            node = _parse_node(entry[kind], ctx, where, names, env)
+            if node is not None:
+                nodes.append(node)
     if ctx.overrides:
         unknown = sorted(ctx.overrides)
         raise ctx.error('command line', f'unknown launch argument(s) {", ".join(unknown)} '

@@ -38,6 +38,7 @@ from auv_nacfb.core.safety import (
     check_finite,
     unit_quaternion,
 )
+from auv_nacfb.ros import intra
 
 NS_PER_S = 1_000_000_000
 
@@ -117,16 +118,32 @@ def publisher(node: Node, key: str, vehicle: str = '') -> Publisher:
     ``publisher.topic_name`` is the result.
     """
     spec = topic(key)
-    return node.create_publisher(message_class(spec.type), topic_argument(spec, vehicle),
-                                 qos_profile(spec.qos))
+    created = node.create_publisher(message_class(spec.type), topic_argument(spec, vehicle),
+                                    qos_profile(spec.qos))
+    bus = intra.current()
+    return created if bus is None else bus.publisher(created)
 
 
 def subscription(node: Node, key: str, callback: Callable[[Any], None],
                  vehicle: str = '') -> Subscription:
-    """Create a subscription to contract topic ``key`` (as :func:`publisher` names it)."""
+    """Create a subscription to contract topic ``key`` (as :func:`publisher` names it).
+
+    In a container (:mod:`auv_nacfb.ros.intra`) the subscription is connected once every
+    node of the container exists: in-process when a node of the container publishes the
+    topic, else through the middleware.
+    """
     spec = topic(key)
-    return node.create_subscription(message_class(spec.type), topic_argument(spec, vehicle),
-                                    callback, qos_profile(spec.qos))
+    args = (message_class(spec.type), topic_argument(spec, vehicle), callback,
+            qos_profile(spec.qos))
+    bus = intra.current()
+    return node.create_subscription(*args) if bus is None else bus.subscription(node, *args)
+
+
+def count_subscribers(node: Node, topic_name: str) -> int:
+    """Count the subscriptions to ``topic_name`` in the graph, a container's local ones too."""
+    bus = intra.current()
+    local = 0 if bus is None else bus.local_subscriber_count(topic_name)
+    return node.count_subscribers(topic_name) + local
 
 
 # --- time -------------------------------------------------------------------------------------

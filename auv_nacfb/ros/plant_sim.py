@@ -150,7 +150,7 @@ class SimVehicle:
             missing.append(f'a publisher of {self.dist_sub.topic_name}')
         node = self.node
         if (node.count_publishers(self.path_error) < 1
-                or node.count_subscribers(self.path_error) < 1):
+                or conv.count_subscribers(node, self.path_error) < 1):
             missing.append(f'a publisher and a subscriber of {self.path_error}')
         return missing
 
