@@ -129,6 +129,28 @@ class Processes:
         clean_fastdds_segments(self.shm_locks)
 
 
+@contextlib.contextmanager
+def isolated_processes(work: Path) -> Iterator[Processes]:
+    """Yield :class:`Processes` in a claimed ROS domain; stop every one of them at the end.
+
+    The processes get ``ROS_DOMAIN_ID`` of :func:`claimed_domain`,
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and unbuffered output, and their logs go to
+    ``work`` (created). On leaving, also on an exception, every process still running is
+    stopped by its PID (:meth:`Processes.stop_all`), then the domain is released.
+    """
+    work.mkdir(parents=True, exist_ok=True)
+    with claimed_domain() as domain_id:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
+                   RCUTILS_COLORIZED_OUTPUT='0')
+        env.pop(ENV_FILE, None)
+        procs = Processes(env, work)
+        try:
+            yield procs
+        finally:
+            procs.stop_all()
+
+
 def _ms(values: np.ndarray, q: float) -> float:
     return float(np.percentile(values, q)) / 1e6 if len(values) else float('nan')
 
@@ -255,15 +277,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           f'{os.cpu_count()} CPUs, {args.busy} busy loop(s), env {node_env or "-"}; '
           f'loadavg {report["loadavg_before"]}')
     with contextlib.ExitStack() as stack:
-        domain_id = stack.enter_context(claimed_domain())
         work = args.keep or Path(stack.enter_context(tempfile.TemporaryDirectory()))
-        work.mkdir(parents=True, exist_ok=True)
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
-                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
-                   RCUTILS_COLORIZED_OUTPUT='0')
-        env.pop(ENV_FILE, None)
-        procs = Processes(env, work)
-        stack.callback(procs.stop_all)
+        procs = stack.enter_context(isolated_processes(work))
         for _ in range(args.busy):
             procs.start('busy', [sys.executable, '-c', 'while True: pass'])
         if args.busy:
