@@ -49,7 +49,7 @@ test: venv  ## lint, then run the whole test suite (PYTEST_ARGS='-m "not slow"' 
 lint: venv  ## ruff check only
 	$(VENV)/bin/ruff check $(LINT_PATHS)
 
-bench: venv  ## run the benchmarks (python -m auv_nacfb.bench $(BENCH_ARGS))
+bench: venv  ## loop, graph vs floor, latency, bags, memory -> runs/bench/bench.json (BENCH_ARGS=--compare OLD.json)
 	$(PY) -m auv_nacfb.bench $(BENCH_ARGS)
 
 bench-realtime: venv  ## realtime graph latency benchmark (python -m auv_nacfb.bench_realtime $(BENCH_ARGS))

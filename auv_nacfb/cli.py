@@ -68,6 +68,10 @@ def _parser() -> argparse.ArgumentParser:
                        help='sweep file, e.g. config/sweeps/paper_comparison.yaml')
     sweep.add_argument('--out', type=Path, help='output directory (default runs/sweeps/<name>)')
     sweep.add_argument('--jobs', type=int, help='worker processes (default: every core)')
+    from auv_nacfb import bench
+    bench.add_arguments(sub.add_parser(
+        'bench', help='measure the loop, the node graph, latency, bags and memory; '
+        'write runs/bench/bench.json, --compare OLD.json (docs/performance.md)'))
     from auv_nacfb.launch import add_arguments as add_launch_arguments
     add_launch_arguments(sub.add_parser(
         'launch', help='run a ROS 2 YAML launch file (subset; see auv_nacfb/launch/)'))
@@ -179,6 +183,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args, args.overwrite)
         if args.command == 'demo':
             return _demo(args)
+        if args.command == 'bench':
+            from auv_nacfb.bench import run_command
+            return run_command(args)
         if args.command == 'launch':
             from auv_nacfb.launch import run as run_launch
             return run_launch(args)

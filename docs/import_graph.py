@@ -35,6 +35,7 @@ ROOMS = (
     ('ros', ('auv_nacfb.ros', 'auv_nacfb.launch')),
     ('orchestrators', ('auv_nacfb.experiment', 'auv_nacfb.sweep', 'auv_nacfb.bench',
                        'auv_nacfb.bench_realtime', 'auv_nacfb.bench_pingpong',
+                       'auv_nacfb.bench_chain',
                        'auv_nacfb.cli')),
 )
 
