@@ -331,6 +331,7 @@ def measure_graph(config: Settings, work: Path, out: TextIO) -> Section:
     print(f'(b) lockstep graph, paper scenario ({n_steps} steps) and the bare-rclpy '
           f'3-process chain ({config.chain_steps} steps after {config.chain_warmup}), '
           'same run', file=out)
+    (work / 'graph').mkdir(parents=True, exist_ok=True)
     with isolated_processes(work / 'graph') as procs:
         domain = {name: procs.env[name]
                   for name in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
@@ -503,8 +504,9 @@ def bag_values(raw: Mapping[str, Any],
     path = (longest or rss_paths or [None])[0]
     if path is None:
         return per_s, None
-    scale = (2 ** 20 if 'mb' in path.lower() or 'mib' in path.lower()
-             else 2 ** 10 if 'kb' in path.lower() or 'kib' in path.lower() else 1)
+    key = path.lower().rsplit('.', 1)[-1]
+    scale = (2 ** 20 if key.endswith(('mb', 'mib')) else
+             2 ** 10 if key.endswith(('kb', 'kib')) else 1)
     return per_s, float(flat[path]) * scale
 
 
