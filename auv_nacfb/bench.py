@@ -752,11 +752,14 @@ def compare(old_path: Path, new: Mapping[str, Any] | Path, out: TextIO | None = 
     Raises
     ------
     ReportError
-        A report cannot be read or is of another schema version.
+        A report cannot be read, is of another schema version, or only one is ``quick``.
     """
     out = out or sys.stdout
     old = load_report(old_path)
     new = load_report(new) if isinstance(new, (str, Path)) else new
+    if bool(old.get('quick')) != bool(new.get('quick')):
+        raise ReportError('one report is of --quick, the other not: their runs have other '
+                          'lengths, the figures are not comparable')
     for label, report in (('old', old), ('new', new)):
         load = (report.get('load') or {})
         print(f'{label}: {report.get("started")} git {report.get("git_commit")} load '
@@ -817,9 +820,12 @@ def run_command(args: argparse.Namespace, out: TextIO | None = None,
         return EXIT_USAGE
     try:
         if args.compare is not None:
-            load_report(args.compare[0])     # refuse a bad OLD before measuring
+            old = load_report(args.compare[0])     # refuse a bad OLD before measuring
             if len(args.compare) == 2:
                 return compare(args.compare[0], args.compare[1], out)
+            if bool(old.get('quick')) != args.quick:
+                raise ReportError(f'{args.compare[0]} is {"" if old.get("quick") else "not "}'
+                                  'of --quick, this run would be the other: not comparable')
         sections = [s for s in (args.only or SECTIONS) if s not in args.skip]
         if not sections:
             print(f'{prog}: no section left to run', file=err)

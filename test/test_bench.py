@@ -158,7 +158,7 @@ def test_cli_compare_exit_codes_and_marks(tmp_path, capsys):
     assert RED not in out
 
 
-def test_compare_marks_regressions_red_on_a_terminal(tmp_path):
+def test_compare_marks_regressions_red_on_a_terminal(tmp_path, monkeypatch):
     """On a tty the regression is red; missing figures are listed, not regressions."""
     class Tty(io.StringIO):
         def isatty(self):
@@ -171,7 +171,7 @@ def test_compare_marks_regressions_red_on_a_terminal(tmp_path):
         'memory.peak_rss_2000s_mb': (1200.0, 'MiB', 'lower'),
         'realtime.latency_p50_ms': (1.0, 'ms', 'lower')}))
     stream = Tty()
-    os.environ.pop('NO_COLOR', None)
+    monkeypatch.delenv('NO_COLOR', raising=False)
     assert bench.compare(old, new, stream) == bench.EXIT_REGRESSED
     text = stream.getvalue()
     assert f'{RED}REGRESSED' in text
@@ -205,6 +205,16 @@ def test_cli_compare_refuses_another_schema_version(tmp_path, capsys):
     assert 'schema_version 0' in err and 'not comparable' in err
     assert cli_main(['bench', '--compare', str(old)]) == bench.EXIT_USAGE   # before a run
     assert cli_main(['bench', '--compare', str(new), str(new), str(new)]) == bench.EXIT_USAGE
+
+
+def test_quick_and_full_reports_are_not_compared(tmp_path, capsys):
+    """A --quick report against a full one: exit 2, the reason said."""
+    old = write(tmp_path / 'old.json', report_with({}, quick=False))
+    new = write(tmp_path / 'new.json', report_with({}, quick=True))
+    assert cli_main(['bench', '--compare', str(old), str(new)]) == bench.EXIT_USAGE
+    assert 'one report is of --quick' in capsys.readouterr().err
+    assert cli_main(['bench', '--quick', '--compare', str(old)]) == bench.EXIT_USAGE  # no run
+    assert 'is not of --quick' in capsys.readouterr().err
 
 
 def test_cli_rejects_unknown_sections(capsys):
@@ -409,7 +419,7 @@ def test_run_then_compare_in_one_command(tmp_path, monkeypatch):
     monkeypatch.setitem(bench.MEASURE, 'inprocess', lambda c, w, o: bench.Section(
         {}, {'inprocess.nacfb.us_per_step': bench.figure(200.0, 'us/step', 'lower', 'x')}))
     old = write(tmp_path / 'old.json', report_with({
-        'inprocess.nacfb.us_per_step': (80.0, 'us/step', 'lower')}))
+        'inprocess.nacfb.us_per_step': (80.0, 'us/step', 'lower')}, quick=True))
     out = io.StringIO()
     args = types.SimpleNamespace(compare=[old], only=['inprocess'], skip=[], quick=True,
                                  repeat=None, out=tmp_path / 'new.json', keep=tmp_path / 'w')
