@@ -265,10 +265,10 @@ UNSUPPORTED = [
 
 def test_if_and_unless_choose_the_nodes_launched_as_launch_conditions_do():
     """if/unless after substitution: true/1 or false/0, any case; a skipped name is free."""
-    text = ('launch:\n- arg: {name: c, default: \'false\'}\n'
+    text = ("launch:\n- arg: {name: c, default: 'false'}\n"
             '- node: {pkg: auv_nacfb, exec: a, name: x, if: $(var c)}\n'
             '- node: {pkg: auv_nacfb, exec: b, name: x, unless: $(var c)}\n'
-            '- node: {pkg: auv_nacfb, exec: d, if: \'1\', unless: \'FALSE\'}\n')
+            "- node: {pkg: auv_nacfb, exec: d, if: '1', unless: 'FALSE'}\n")
     assert [n.executable for n in parse_launch_text(text, 'c.launch.yaml').nodes] == ['b', 'd']
     chosen = parse_launch_text(text, 'c.launch.yaml', {'c': 'True'}).nodes
     assert [n.executable for n in chosen] == ['a', 'd']
