@@ -40,6 +40,31 @@ def _path_error_ns(_msg: Any, value: Any) -> int:
     return round(value[0] * conv.NS_PER_S)
 
 
+#: The last odometry checked in this process: (message, check token, state). In a
+#: component_container the guidance, the controller and the disturbance generator receive
+#: the same odometry object (auv_nacfb.ros.intra); the check then runs once for the three,
+#: when their checks are the same (equal safety settings and odom frame ids: one token).
+_last_state: list = [None, None, None]
+_check_tokens: dict = {}
+
+
+def _state_checker(settings: SafetySettings, contract: Contract | None
+                   ) -> Callable[[Any], list[float]]:
+    """Return ``msg -> conv.checked_state(msg, settings, contract)``, once per message."""
+    spec = conv.topic('odom', contract)
+    token = _check_tokens.setdefault((settings, spec.frame_id, spec.child_frame_id),
+                                     len(_check_tokens))
+
+    def checked(msg: Any) -> list[float]:
+        last = _last_state
+        if msg is last[0] and token == last[1]:
+            return list(last[2])
+        state = conv.checked_state(msg, settings, contract)
+        last[:] = (msg, token, tuple(state))
+        return state
+    return checked
+
+
 class Input:
     """Boundary of one input stream of a node (contract topic ``key``).
 
@@ -78,7 +103,7 @@ class Input:
     def _decoder(key: str, settings: SafetySettings, contract: Contract | None
                  ) -> tuple[Callable[[Any], Any], Callable[[Any, Any], int]]:
         if key == 'odom':
-            return (lambda msg: conv.checked_state(msg, settings, contract)), _header_ns
+            return _state_checker(settings, contract), _header_ns
         if key in ('wrench_cmd', 'wrench_applied'):
             return (lambda msg: conv.checked_tau(msg, key, contract)), _header_ns
         if key == 'disturbance':
