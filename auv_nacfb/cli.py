@@ -59,7 +59,7 @@ def _parser() -> argparse.ArgumentParser:
                       f'and one bag, figures and KPIs per vehicle (default --out '
                       f'{TWO_VEHICLES_OUT})')
     demo.add_argument('--duration', type=float,
-                      help='--two-vehicles: simulated time in s (default: sim.duration, 200)')
+                      help='simulated time in s (default: sim.duration, 200)')
     demo.add_argument('--arrangement', choices=('composed', 'separate'), default='composed',
                       help='composed (default): plant, guidance, controller and disturbance in '
                            'one component_container process; separate: a process each')
@@ -132,17 +132,14 @@ def _demo(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     if args.two_vehicles:
         return _two_vehicles(args, overwrite)
-    if args.duration is not None:
-        print('auv-nacfb demo: --duration is for --two-vehicles', file=sys.stderr)
-        return EXIT_USAGE
     if args.in_process:
-        args.config, args.set, args.seed, args.duration = [], [], None, None
+        args.config, args.set, args.seed = [], [], None
         return _run(args, overwrite=overwrite)
     from auv_nacfb.experiment import graph_demo
     try:
         summary = graph_demo(args.out, args.controller, figures=not args.no_figures,
                              overwrite=overwrite, live=args.live,
-                             arrangement=args.arrangement)
+                             arrangement=args.arrangement, duration=args.duration)
     except RuntimeError as exc:
         print(f'auv-nacfb demo: {exc}', file=sys.stderr)
         return EXIT_RUN_STOPPED

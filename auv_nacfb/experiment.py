@@ -270,7 +270,7 @@ ARRANGEMENTS = ('composed', 'separate')
 
 def graph_demo(out: str | Path, controller: str = 'nacfb', figures: bool = True,
                stream=None, overwrite: bool = True, live: bool = False,
-               arrangement: str = 'composed') -> RunSummary:
+               arrangement: str = 'composed', duration: float | None = None) -> RunSummary:
     """Run the paper's scenario through the ROS 2 node graph into ``out``.
 
     ``auv-nacfb launch launch/paper_spiral.launch.yaml`` starts plant_sim, path_guidance,
@@ -278,7 +278,8 @@ def graph_demo(out: str | Path, controller: str = 'nacfb', figures: bool = True,
     ``arrangement`` 'composed' runs the first four in one ``component_container`` process
     (``composed:=true``), 'separate' each in its own; the recorder has its own process
     either way. metrics.json's ``graph`` holds the arrangement and plant_sim's steps per
-    second (first step to last, wall). The bag lands in ``out/bag``. Then, as for ``sim``,
+    second (first step to last, wall). ``duration``: sim.duration (s) instead of the
+    scenario's. The bag lands in ``out/bag``. Then, as for ``sim``,
     metrics.json and the figures are computed from the bag, and the same configuration is
     run in-process to report how far the two trajectories are apart (``equivalence``).
     ``live``: also start ``foxglove_bridge`` (``auv-nacfb launch --live``, docs/foxglove.md).
@@ -286,16 +287,21 @@ def graph_demo(out: str | Path, controller: str = 'nacfb', figures: bool = True,
     import sys
 
     stream = stream or sys.stdout
-    config = resolve_config(overrides=[f'controller.type={controller}'])
+    overrides = [f'controller.type={controller}']
+    launch_arguments = [f'controller_type:={controller}']
+    if duration is not None:
+        overrides.append(f'sim.duration={float(duration)!r}')
+        launch_arguments.append(f'duration:={float(duration)!r}')
+    config = resolve_config(overrides=overrides)
     scenario = Scenario.from_config(config)  # validate before anything starts or is removed
-    out = Path(out)
-    prepare_out_dir(out, overwrite=overwrite)
     if arrangement not in ARRANGEMENTS:
         raise ValueError(f'arrangement {arrangement!r}: must be one of {", ".join(ARRANGEMENTS)}')
+    out = Path(out)
+    prepare_out_dir(out, overwrite=overwrite)
     speed: dict = {}
     wall = {'graph': _run_launch_file(
-        DEMO_LAUNCH_FILE, [f'controller_type:={controller}',
-                           f'composed:={str(arrangement == "composed").lower()}'],
+        DEMO_LAUNCH_FILE,
+        [*launch_arguments, f'composed:={str(arrangement == "composed").lower()}'],
         out, stream, live, speed)}
     with staged_entries(out, RUN_ARTEFACTS_ORDER) as stage:
         _write_config(stage / 'config.yaml', config)

@@ -279,3 +279,33 @@ def test_sigint_to_the_composed_graph_stops_early_with_a_readable_bag(tmp_path):
     assert not [pid for pid in children if is_alive(pid)], output
     bag = read_run_bag(tmp_path / 'bag')
     assert bag.log.n > 100 and bag.metadata['status'] == 'interrupted'
+
+
+@pytest.mark.parametrize('arrangement', ['composed', 'separate'])
+def test_graph_demo_reports_its_arrangement_and_speed_and_equals_the_batch_run(tmp_path,
+                                                                             arrangement):
+    """auv-nacfb demo --arrangement A --duration 5: metrics.json says how fast, and agrees."""
+    import io
+    import json
+
+    from auv_nacfb.experiment import graph_demo
+    with own_domain() as domain:
+        saved = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
+        os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+        try:
+            summary = graph_demo(tmp_path / 'run', figures=False, stream=io.StringIO(),
+                                 arrangement=arrangement, duration=5.0)
+        finally:
+            for key, value in saved.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+    metrics = json.loads((tmp_path / 'run' / 'metrics.json').read_text())
+    graph = metrics['graph']
+    assert graph['arrangement'] == arrangement and graph['steps'] == 501
+    assert graph['steps_per_s'] == pytest.approx(501 / graph['wall_s'])
+    assert graph['real_time_factor'] == pytest.approx(graph['steps_per_s'] * 0.01)
+    assert summary.status == 'ok'
+    assert metrics['equivalence']['max_position_difference_m'] <= 1e-6
+    assert metrics['equivalence']['rows_compared'] == 501
