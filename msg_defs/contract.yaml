@@ -20,11 +20,8 @@ frames:
   world: world_ned
   body: base_link_frd
 vehicle_frames: [base_link_frd, base_link]
-# state depth 1000: the writer keeps 10 s of a 100 Hz stream (1 s of lockstep at 1000 steps/s)
-# to resend what a subscriber that fell behind (the recorder on a loaded machine) missed;
-# with 100 a composed graph lost bursts of ~50 steps from the bag under load (issue 10).
 qos_profiles:
-  state:   {reliability: reliable, durability: volatile, history: keep_last, depth: 1000}
+  state:   {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
   latched: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}
   clock:   {reliability: reliable, durability: volatile, history: keep_last, depth: 1}
   tf:      {reliability: reliable, durability: volatile, history: keep_last, depth: 100}

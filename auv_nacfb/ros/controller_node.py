@@ -148,8 +148,8 @@ class ControllerNode(Node):
         self.inputs = {key: Input(self, key, self.safety, self.refusals,
                                   check_future=self.realtime, contract=self.contract)
                        for key in ('odom', 'path_error', 'wrench_applied')}
-        self.cmd_pub = conv.publisher(self, 'wrench_cmd')
-        self.state_pub = conv.publisher(self, 'controller_state')
+        self.cmd_pub = conv.publisher(self, 'wrench_cmd', lockstep=not self.realtime)
+        self.state_pub = conv.publisher(self, 'controller_state', lockstep=not self.realtime)
         conv.subscription(self, 'odom', self.on_odom)
         conv.subscription(self, 'path_error', self.on_path_error)
         self.applied_sub = conv.subscription(self, 'wrench_applied', self.on_wrench_applied)

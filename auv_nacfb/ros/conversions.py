@@ -110,16 +110,29 @@ def qos_profile(qos: Mapping[str, Any]) -> QoSProfile:
                       history=_HISTORY[qos['history']], depth=int(qos['depth']))
 
 
-def publisher(node: Node, key: str, vehicle: str = '') -> Publisher:
+#: Lockstep: the writer history of the per-step topics (the contract's depth is 100). A
+#: subscriber that falls behind (the recorder on a loaded machine, with the graph at
+#: 1000 steps/s) is resent what it missed while the writer still holds it (1 s there; the
+#: recorder's own queue is as deep, bag_recorder.RECORDER_DEPTH); with 100 a
+#: composed 200 s run lost two bursts of ~50 steps from its bag. Realtime keeps the
+#: contract's depth: there a deep history only lengthens a slow reader's backlog.
+LOCKSTEP_WRITER_DEPTH = 1000
+
+
+def publisher(node: Node, key: str, vehicle: str = '', lockstep: bool = False) -> Publisher:
     """Create the publisher of contract topic ``key`` (name, type and QoS from the contract).
 
     The name is the contract's relative one (:func:`topic_argument`): ROS resolves it in the
     node's namespace (``/auv/odom`` in the launch files) and applies ``-r`` remapping;
-    ``publisher.topic_name`` is the result.
+    ``publisher.topic_name`` is the result. ``lockstep``: a volatile keep-last topic keeps
+    at least :data:`LOCKSTEP_WRITER_DEPTH` messages for resending.
     """
     spec = topic(key)
+    qos = dict(spec.qos)
+    if lockstep and qos['durability'] == 'volatile' and qos['history'] == 'keep_last':
+        qos['depth'] = max(int(qos['depth']), LOCKSTEP_WRITER_DEPTH)
     created = node.create_publisher(message_class(spec.type), topic_argument(spec, vehicle),
-                                    qos_profile(spec.qos))
+                                    qos_profile(qos))
     bus = intra.current()
     return created if bus is None else bus.publisher(created)
 

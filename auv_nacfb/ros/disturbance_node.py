@@ -61,7 +61,7 @@ class DisturbanceGenerator(Node):
         self.contract = conv.node_contract(self, settings.frame_prefix)
         self.odom = inputs.Input(self, 'odom', settings.safety, self.refusals,
                                  check_future=not self.lockstep, contract=self.contract)
-        self.pub = conv.publisher(self, 'disturbance')
+        self.pub = conv.publisher(self, 'disturbance', lockstep=self.lockstep)
         conv.subscription(self, 'odom', self.on_odom)
         self.reporter = diagnostics.Reporter(self, self.diagnostic_status,
                                              settings.safety.diagnostics_period)

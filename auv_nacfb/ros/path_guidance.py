@@ -79,7 +79,7 @@ class PathGuidance(Node):
         self.contract = conv.node_contract(self, settings.frame_prefix)
         self.odom = inputs.Input(self, 'odom', safety, self.refusals,
                                  check_future=not self.lockstep, contract=self.contract)
-        self.error_pub = conv.publisher(self, 'path_error')
+        self.error_pub = conv.publisher(self, 'path_error', lockstep=self.lockstep)
         self.path_pub = conv.publisher(self, 'desired_path')
         conv.subscription(self, 'odom', self.on_odom)
         stamp = 0 if self.lockstep else self.get_clock().now().nanoseconds

@@ -128,8 +128,8 @@ class SimVehicle:
                        for key in ('wrench_cmd', 'disturbance')}
         timeout_ns = round(safety.command_timeout * conv.NS_PER_S)
         self.watch = {'wrench_cmd': Freshness(timeout_ns), 'disturbance': Freshness(timeout_ns)}
-        self.odom_pub = conv.publisher(node, 'odom', name)
-        self.applied_pub = conv.publisher(node, 'wrench_applied', name)
+        self.odom_pub = conv.publisher(node, 'odom', name, lockstep=node.lockstep)
+        self.applied_pub = conv.publisher(node, 'wrench_applied', name, lockstep=node.lockstep)
         self.cmd_sub = conv.subscription(node, 'wrench_cmd', self.on_wrench_cmd, name)
         self.dist_sub = conv.subscription(node, 'disturbance', self.on_disturbance, name)
         # the resolved (remapped) names: what the graph checks and the log lines name
