@@ -154,4 +154,5 @@ topics:
     qos: state
     frame_id: world_ned
     publisher: bag_recorder
-    note: positions so far, one pose per 0.5 s, published every 1 s and at the last row
+    note: 'the path travelled so far in at most 256 poses: the last minute one per 0.5 s, older
+      ones decimated (bag/viewer.py Trail); published every 1 s and at the last row'

@@ -13,10 +13,15 @@ virtual target's position, eq (6) solved for P):
 * ``/auv/markers`` (visualization_msgs/MarkerArray) at :data:`MARKER_PERIOD_NS` (10 Hz):
   an arrow at the vehicle pose (ns ``vehicle``) and a sphere at the virtual target P (ns
   ``virtual_target``), both in world_ned;
-* ``/auv/trail`` (nav_msgs/Path): the positions recorded so far, one pose every
-  :data:`TRAIL_POINT_PERIOD_NS` (0.5 s), published every :data:`TRAIL_PERIOD_NS` (1 s)
-  and once more at the last row; a viewer showing the latest message draws the path
-  travelled up to the current time (about 3 MB for a 200 s run).
+* ``/auv/trail`` (nav_msgs/Path), published every :data:`TRAIL_PERIOD_NS` (1 s) and once
+  more at the last row: the path travelled so far, ending at the current pose, in at most
+  :data:`TRAIL_MAX_POSES` poses (:class:`Trail`): the last :data:`TRAIL_RECENT_POSES` points
+  (one per :data:`TRAIL_POINT_PERIOD_NS`, 0.5 s: the last minute) and before them the older
+  points, decimated (the period doubles whenever they exceed the remaining budget). Each
+  message is the whole trail, so a viewer showing the latest message (Foxglove after a seek
+  too) draws it, and its size is bounded (at most about 20 kB), so the bag grows linearly
+  with the run (the trail used to carry every point so far in each message: 47 % of a 2000 s
+  bag).
 
 A topic is decimated by stamp: a row is published when ``stamp // period`` differs from the
 previous row's, so the rates hold for any ``dt`` and across
@@ -30,6 +35,7 @@ records: :class:`LiveViewerTopics` is :class:`_ViewerTopics` fed one serialized 
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -53,6 +59,9 @@ TF_PERIOD_NS = 20_000_000
 MARKER_PERIOD_NS = 100_000_000
 TRAIL_POINT_PERIOD_NS = 500_000_000
 TRAIL_PERIOD_NS = 1_000_000_000
+#: The poses of a ``/auv/trail`` message at most, and of them the recent ones at full rate.
+TRAIL_MAX_POSES = 256
+TRAIL_RECENT_POSES = 120
 #: map (ENU) <- world_ned: rotation by pi about (1, 1, 0)/sqrt(2), i.e. (x, y, z)_enu =
 #: (y, x, -z)_ned; quaternion (x, y, z, w).
 ENU_FROM_NED_QUATERNION = (0.7071067811865476, 0.7071067811865476, 0.0, 0.0)
@@ -122,6 +131,79 @@ def static_tf_message(specs: dict[str, TopicSpec], ns: int) -> bytes:
     return layout.pack(**columns)[0].tobytes()
 
 
+class Trail:
+    """The poses of ``/auv/trail``: the recent ones at full rate, the older ones decimated.
+
+    :meth:`add` takes the points in stamp order (the caller decimates them to one per
+    :data:`TRAIL_POINT_PERIOD_NS`). The last ``recent`` points are kept as they are; a
+    point older than them is kept if it is the first of its ``stamp // period`` (period
+    :data:`TRAIL_POINT_PERIOD_NS` at first), and whenever the older points exceed
+    ``max_poses - recent`` the period doubles and only the first point of each new period
+    stays (the first point of the run always does). A message therefore holds at most
+    ``max_poses`` poses (one more with the current pose added), whatever the length of the
+    run: O(1) bytes per message.
+
+    Parameters
+    ----------
+    frame_id : str
+        The frame of the path and of its poses.
+    max_poses : int
+        Poses of a message at most (the current pose of :meth:`message` aside).
+    recent : int
+        Of them, the last points kept at full rate.
+    """
+
+    def __init__(self, frame_id: str, max_poses: int = TRAIL_MAX_POSES,
+                 recent: int = TRAIL_RECENT_POSES) -> None:
+        if not 0 < recent <= max_poses - 2:
+            raise ValueError(f'trail of {max_poses} poses with {recent} recent ones: expected '
+                             '0 < recent <= max_poses - 2')
+        self._layouts = PathLayouts(frame_id)
+        self._recent: deque[tuple[int, tuple[float, ...]]] = deque()
+        self._recent_max = recent
+        self._older: list[tuple[int, tuple[float, ...]]] = []
+        self._older_max = max_poses - recent
+        self.older_period_ns = TRAIL_POINT_PERIOD_NS
+        self.last_stamp: int | None = None
+
+    def __len__(self) -> int:
+        return len(self._older) + len(self._recent)
+
+    def add(self, ns: int, pose: Any) -> None:
+        """Add the point stamped ``ns`` (after every point added), pose x y z qx qy qz qw."""
+        self._recent.append((ns, tuple(float(v) for v in pose)))
+        self.last_stamp = ns
+        if len(self._recent) > self._recent_max:
+            self._age(*self._recent.popleft())
+
+    def _age(self, ns: int, pose: tuple[float, ...]) -> None:
+        period = self.older_period_ns
+        if self._older and ns // period == self._older[-1][0] // period:
+            return
+        self._older.append((ns, pose))
+        while len(self._older) > self._older_max:
+            period = self.older_period_ns = 2 * self.older_period_ns
+            kept = self._older[:1]
+            for point in self._older[1:]:
+                if point[0] // period != kept[-1][0] // period:
+                    kept.append(point)
+            self._older = kept
+
+    def message(self, stamp_ns: int, current: tuple[int, Any] | None = None) -> bytes:
+        """Return the CDR bytes of the Path stamped ``stamp_ns``: the points kept, in order.
+
+        ``current`` (stamp, pose) is appended unless it is the last point already.
+        """
+        points = [*self._older, *self._recent]
+        if current is not None and (not points or points[-1][0] != current[0]):
+            points.append((current[0], tuple(float(v) for v in current[1])))
+        ns = np.array([stamp for stamp, _ in points], dtype=np.int64)
+        sec, nanosec = np.divmod(ns, _NS_PER_S)
+        pose = np.array([pose for _, pose in points], dtype=float).reshape(len(points), 7)
+        return self._layouts.message(stamp_ns, len(points),
+                                     self._layouts.elements(0, sec, nanosec, pose))
+
+
 class _ViewerTopics:
     """The decimated viewer messages of consecutive blocks of rows (module docstring)."""
 
@@ -129,10 +211,7 @@ class _ViewerTopics:
         tf, frame = specs['tf'], specs['markers'].frame_id
         self._tf = tf_message_layout(tf.frame_id, tf.child_frame_id)
         self._markers = marker_array_layout(frame, (VEHICLE_MARKER, TARGET_MARKER))
-        self._trail = PathLayouts(specs['trail'].frame_id)
-        self._trail_elements = bytearray()
-        self._trail_count = 0
-        self._trail_last_row_stamp: int | None = None
+        self._trail = Trail(specs['trail'].frame_id)
         self._last_row: tuple[int, np.ndarray] | None = None
         self._trail_published_at: int | None = None
         # last stamp // period per decimated stream; stamps are >= 0, so -1 is 'none yet'
@@ -167,18 +246,16 @@ class _ViewerTopics:
             virtual_target_pose=target_pose)
         out += [('markers', int(k), packed[i].tobytes()) for i, k in enumerate(rows)]
 
-        points = self._rows('trail_point', ns, TRAIL_POINT_PERIOD_NS)
-        first_count = self._trail_count
-        self._trail_elements += self._trail.elements(self._trail_count, sec[points],
-                                                     nanosec[points], pose[points])
-        self._trail_count += len(points)
-        if len(points):
-            self._trail_last_row_stamp = int(ns[points[-1]])
-        for k in self._rows('trail', ns, TRAIL_PERIOD_NS):
-            count = first_count + int(np.searchsorted(points, k, side='right'))
-            out.append(('trail', int(k), self._trail.message(int(ns[k]), count,
-                                                             self._trail_elements)))
+        points = self._rows('trail_point', ns, TRAIL_POINT_PERIOD_NS).tolist()
+        added = 0
+        for k in self._rows('trail', ns, TRAIL_PERIOD_NS).tolist():
+            while added < len(points) and points[added] <= k:   # the points up to row k
+                self._trail.add(int(ns[points[added]]), pose[points[added]])
+                added += 1
+            out.append(('trail', k, self._trail.message(int(ns[k]))))
             self._trail_published_at = int(ns[k])
+        for row in points[added:]:
+            self._trail.add(int(ns[row]), pose[row])
         self._last_row = (int(ns[-1]), pose[-1].copy())
         return out
 
@@ -186,16 +263,8 @@ class _ViewerTopics:
         """Return the whole trail (last row added) at ``stamp``; None if just published."""
         if self._last_row is None or self._trail_published_at == stamp:
             return None
-        last_stamp, last_pose = self._last_row
-        if self._trail_last_row_stamp != last_stamp:
-            sec, nanosec = divmod(last_stamp, _NS_PER_S)
-            self._trail_elements += self._trail.elements(
-                self._trail_count, np.array([sec]), np.array([nanosec]), last_pose[None, :])
-            self._trail_count += 1
-            self._trail_last_row_stamp = last_stamp
         self._trail_published_at = stamp
-        return self._trail.message(stamp, self._trail_count, self._trail_elements)
-
+        return self._trail.message(stamp, self._last_row)
 
 class LiveViewerTopics(_ViewerTopics):
     """The viewer topics of :func:`~auv_nacfb.bag.writer.write_run_bag`, built live.
@@ -278,12 +347,9 @@ class LiveViewerTopics(_ViewerTopics):
                 while len(self._waiting) > self.MARKER_BACKLOG:
                     del self._waiting[min(self._waiting)]
         if self._due('trail_point', ns, TRAIL_POINT_PERIOD_NS):
-            self._trail_elements += self._trail.elements(self._trail_count, sec, nanosec, row)
-            self._trail_count += 1
-            self._trail_last_row_stamp = ns
+            self._trail.add(ns, pose)
         if self._due('trail', ns, TRAIL_PERIOD_NS):
-            out.append(('trail', ns, self._trail.message(ns, self._trail_count,
-                                                         self._trail_elements)))
+            out.append(('trail', ns, self._trail.message(ns)))
             self._trail_published_at = ns
         self._last_row = (ns, row[0])
         return out

@@ -71,8 +71,9 @@ writer of :mod:`auv_nacfb.bag.writer` (a killed recorder loses at most the open 
   gets what :func:`~auv_nacfb.bag.writer.write_run_bag` writes with ``viewer=True``:
   ``/tf`` (world_ned -> base_link_frd, 50 Hz), ``/tf_static`` (map -> world_ned, map ->
   odom, base_link_frd -> base_link, at the first odometry), ``/auv/markers`` (vehicle
-  arrow and virtual target sphere, 10 Hz) and ``/auv/trail`` (positions every 0.5 s,
-  published every 1 s and at the end).
+  arrow and virtual target sphere, 10 Hz) and ``/auv/trail`` (the path travelled in at
+  most 256 poses, :class:`~auv_nacfb.bag.viewer.Trail`, published every 1 s and at the
+  end).
   They are built by :class:`~auv_nacfb.bag.viewer.LiveViewerTopics` with the writer's
   packers and decimation (a message when ``stamp // period`` changes) as each odometry is
   taken, at its stamp; the sphere is P = ``path.sample(path_parameter)`` of the
