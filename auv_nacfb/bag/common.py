@@ -111,8 +111,12 @@ class LoadedRun:
     kpi_rows: int
 
 
-def load_run(path: str | Path, vehicle: str | None = None) -> LoadedRun:
+def load_run(path: str | Path, vehicle: str | None = None,
+             telemetry: bool = True) -> LoadedRun:
     """Read a bag (one ``vehicle`` of several) and compute its KPIs with its own configuration.
+
+    ``telemetry=False`` leaves the controller's telemetry out (the KPIs do not need it;
+    ``info`` reads so, in less memory).
 
     Raises
     ------
@@ -121,7 +125,7 @@ def load_run(path: str | Path, vehicle: str | None = None) -> LoadedRun:
         (from :func:`~auv_nacfb.bag.reader.read_run_bag`).
     """
     bag = resolve_bag_path(path)
-    run = read_run_bag(bag, vehicle=vehicle)
+    run = read_run_bag(bag, vehicle=vehicle, telemetry=telemetry)
     inputs = kpi_inputs(run.metadata)
     rows = complete_rows(run.log)
     kpi = None

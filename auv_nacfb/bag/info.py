@@ -81,7 +81,7 @@ def bag_info(path: str | Path, vehicle: str | None = None) -> dict:
     topic_counts = bag_topics(bag)
     namespaces = load_contract().vehicle_namespaces(topic_counts)
     chosen = [vehicle] if vehicle is not None or len(namespaces) <= 1 else namespaces
-    loaded_runs = [load_run(bag, v) for v in chosen]
+    loaded_runs = [load_run(bag, v, telemetry=False) for v in chosen]
     meta = bag_metadata_yaml(bag)
     claimed = {entry['topic_metadata']['name']: int(entry['message_count'])
                for entry in meta.get('topics_with_message_count', [])}

@@ -6,13 +6,17 @@ to them by stamp (header stamp for the stamped messages, log time for the
 from the float64 ``t`` entry of ``/auv/path_error`` (exact), else from the odom stamps;
 theta and psi are decoded from the odom quaternion (psi unwrapped to be continuous).
 
-Messages whose bytes have the writer's fixed layout are decoded with numpy in one go; any
-other message falls back to rosbags' deserialiser. ``/diagnostics`` is decoded with the
-byte parser of :mod:`auv_nacfb.bag.cdr` into :attr:`RunBag.diagnostics`; the run metadata
-is the last ``/auv/run_info`` message (a recorder writes one at the start, status ``live``,
-and one with the final status when it closes the bag). Topics other than the run's (the viewer
-topics ``/tf``, ``/tf_static``, ``/auv/markers``, ``/auv/trail``, or anything else) are
-counted in :attr:`RunBag.topic_counts` but not read.
+Messages whose bytes have the writer's fixed layout are decoded with numpy a block at a
+time; any other message falls back to rosbags' deserialiser. The bag is streamed: at most
+:data:`READ_BLOCK` messages per topic are held before they are decoded into the arrays of
+the log, so reading needs the log's arrays and a bounded buffer, whatever the bag's length
+(a bag whose odometry stamps go backwards is read whole instead, as it must be sorted).
+``/diagnostics`` is decoded with the byte parser of :mod:`auv_nacfb.bag.cdr` into
+:attr:`RunBag.diagnostics`; the run metadata is the last ``/auv/run_info`` message (a
+recorder writes one at the start, status ``live``, and one with the final status when it
+closes the bag). Topics other than the run's (the viewer topics ``/tf``, ``/tf_static``,
+``/auv/markers``, ``/auv/trail``, or anything else) are counted in
+:attr:`RunBag.topic_counts` but not read.
 
 A bag may hold several vehicles (one recorder in ``/`` with ``bag.vehicles``): each
 vehicle's topics under its namespace (``/vehicle1/odom``, ``/vehicle1/run_info``, ...), the
@@ -53,6 +57,15 @@ from auv_nacfb.core.frames import pitch_yaw_from_quaternion
 from auv_nacfb.core.runlog import PATH_ERROR_LABELS, STATE_LABELS, RunLog
 
 _NS_PER_S = 1_000_000_000
+#: Messages of a topic buffered before they are decoded (about 3 MB of odometry).
+READ_BLOCK = 4096
+#: The per-row topics (contract keys) a run is rebuilt from.
+ROW_TOPICS = ('odom', 'wrench_cmd', 'wrench_applied', 'disturbance', 'path_error',
+              'controller_state')
+#: Row topic -> (its RunLog array, the wrench columns it takes).
+_WRENCH_TARGETS = {'wrench_cmd': ('tau_cmd', [0, 4, 5]),
+                   'wrench_applied': ('tau_applied', [0, 4, 5]),
+                   'disturbance': ('disturbance', [0, 1, 2, 4, 5])}
 
 
 @dataclass
@@ -383,8 +396,11 @@ def _metadata(reader: AnyReader, raws: dict[str, list[bytes]], run_info: str, ms
 
 
 def read_run_bag(path: str | Path, contract: Contract | None = None,
-                 vehicle: str | None = None) -> RunBag:
+                 vehicle: str | None = None, telemetry: bool = True) -> RunBag:
     """Read a run bag written by :func:`~auv_nacfb.bag.writer.write_run_bag` (or recorded live).
+
+    The messages are streamed (module docstring): the memory needed is the log's arrays
+    (8 bytes per value, ``33 + len(telemetry_labels)`` values per row) and a bounded buffer.
 
     Parameters
     ----------
@@ -396,6 +412,9 @@ def read_run_bag(path: str | Path, contract: Contract | None = None,
     vehicle : str, optional
         The vehicle to read, ``'vehicle1'`` or ``'/vehicle1'`` (:func:`select_vehicle`);
         needed only when the bag holds several.
+    telemetry : bool
+        Read ``/auv/controller/state`` too; without it the log has no telemetry columns
+        (what the KPIs need is all there, in less memory).
 
     Returns
     -------
@@ -422,19 +441,15 @@ def read_run_bag(path: str | Path, contract: Contract | None = None,
                 counts[connection.topic] += connection.msgcount
             contract = select_vehicle(counts, vehicle, contract, bag_path)
             spec = {key: contract.topic(key) for key in keys}
+            if not telemetry:
+                del spec['controller_state']
             odom = spec['odom'].name
             if counts.get(odom, 0) == 0:
                 raise _bag_error(bag_path, f'no {odom} messages (topics: {sorted(counts)})')
-            raws: dict[str, list[bytes]] = {topic: [] for topic in counts}
-            times: dict[str, list[int]] = {topic: [] for topic in counts}
-            # Only the run's topics are loaded: viewer topics (/tf, /auv/markers, ...) and
-            # anything else a bag may hold are counted, not read.
-            wanted = {s.name for s in spec.values()}
-            for connection, timestamp, raw in reader.messages(
-                    [c for c in reader.connections if c.topic in wanted]):
-                raws[connection.topic].append(raw)
-                times[connection.topic].append(timestamp)
-            run = _rebuild(reader, spec, types, raws, times, bag_path)
+            try:
+                run, raws, times = _read_streamed(reader, spec, types, counts[odom], bag_path)
+            except _OdometryUnordered:
+                run, raws, times = _read_whole(reader, spec, types, counts, bag_path)
             metadata = _metadata(reader, raws, spec['run_info'].name,
                                  types.get(spec['run_info'].name, ''), bag_path,
                                  contract.namespace)
@@ -450,6 +465,200 @@ def read_run_bag(path: str | Path, contract: Contract | None = None,
                                                  f"{bag_path} {spec['diagnostics'].name}"),
                   vehicle=contract.namespace,
                   vehicles=tuple(contract.vehicle_namespaces(counts)) or (contract.namespace,))
+
+
+class _OdometryUnordered(Exception):
+    """The odometry stamps of a bag go backwards: it cannot be rebuilt as it streams."""
+
+
+def _read_whole(reader: AnyReader, spec: dict, types: dict[str, str], counts: Counter,
+                bag_path: Path) -> tuple[RunLog, dict[str, list[bytes]], dict[str, list[int]]]:
+    """Read every message of the run's topics, then rebuild the rows (any stamp order)."""
+    raws: dict[str, list[bytes]] = {topic: [] for topic in counts}
+    times: dict[str, list[int]] = {topic: [] for topic in counts}
+    # Only the run's topics are loaded: viewer topics (/tf, /auv/markers, ...) and
+    # anything else a bag may hold are counted, not read.
+    wanted = {s.name for s in spec.values()}
+    for connection, timestamp, raw in reader.messages(
+            [c for c in reader.connections if c.topic in wanted]):
+        raws[connection.topic].append(raw)
+        times[connection.topic].append(timestamp)
+    return _rebuild(reader, spec, types, raws, times, bag_path), raws, times
+
+
+def _read_streamed(reader: AnyReader, spec: dict, types: dict[str, str], capacity: int,
+                   bag_path: Path
+                   ) -> tuple[RunLog, dict[str, list[bytes]], dict[str, list[int]]]:
+    """Stream the run's topics into a :class:`_RowBuilder`; keep the few other messages.
+
+    Returns the log and the raw messages and log times of the once topics (desired path,
+    run info, diagnostics).
+
+    Raises
+    ------
+    _OdometryUnordered
+        The odometry stamps go backwards (:func:`_read_whole` reads such a bag).
+    """
+    builder = _RowBuilder(reader, spec, types, capacity, bag_path)
+    rows = {spec[key].name for key in ROW_TOPICS if key in spec}
+    others = {spec[key].name for key in ('desired_path', 'run_info', 'diagnostics')}
+    raws: dict[str, list[bytes]] = {topic: [] for topic in others}
+    times: dict[str, list[int]] = {topic: [] for topic in others}
+    for connection, timestamp, raw in reader.messages(
+            [c for c in reader.connections if c.topic in rows | others]):
+        if connection.topic in rows:
+            builder.add(connection.topic, timestamp, raw)
+        else:
+            raws[connection.topic].append(raw)
+            times[connection.topic].append(timestamp)
+    return builder.finish(), raws, times
+
+
+class _RowBuilder:
+    """Rebuild the rows of a run from its per-row messages, a block at a time.
+
+    The rows are the odometry messages in stamp order, one per stamp (the last copy of a
+    repeated stamp), the other topics matched to them by stamp: as :func:`_rebuild` does
+    for a whole bag, for odometry that arrives in stamp order (it does in the writer's and
+    the recorder's bags). A message stamped after the last odometry decoded waits for it.
+    """
+
+    def __init__(self, reader: AnyReader, spec: dict, types: dict[str, str], capacity: int,
+                 bag_path: Path) -> None:
+        self._reader, self._types, self._where = reader, types, bag_path
+        self._topic_keys = {spec[key].name: key for key in ROW_TOPICS if key in spec}
+        self._odom = spec['odom'].name
+        self.n = 0
+        capacity = max(capacity, 1)
+        self.stamps = np.empty(capacity, dtype=np.int64)
+        self.arrays = {'t': np.full(capacity, np.nan),
+                       'state': np.full((capacity, len(STATE_LABELS)), np.nan),
+                       'path_error': np.full((capacity, len(PATH_ERROR_LABELS)), np.nan),
+                       'tau_cmd': np.full((capacity, 3), np.nan),
+                       'tau_applied': np.full((capacity, 3), np.nan),
+                       'disturbance': np.full((capacity, 5), np.nan),
+                       'telemetry': np.full((capacity, 0), np.nan)}
+        self.telemetry_labels: tuple[str, ...] | None = None
+        self._raw: dict[str, list[bytes]] = {topic: [] for topic in self._topic_keys}
+        self._time: dict[str, list[int]] = {topic: [] for topic in self._topic_keys}
+        # decoded messages stamped after the last odometry: (stamps, values) blocks
+        self._pending: dict[str, list[tuple[np.ndarray, Any]]] = {
+            topic: [] for topic in self._topic_keys}
+        self._buffered = 0
+
+    def add(self, topic: str, log_time: int, raw: bytes) -> None:
+        """Take one message of a per-row topic (decoded once enough are buffered)."""
+        self._raw[topic].append(raw)
+        self._time[topic].append(log_time)
+        self._buffered += 1
+        if self._buffered >= READ_BLOCK * len(self._raw):
+            self.flush()
+
+    def flush(self) -> None:
+        """Decode the buffered messages: the odometry first, then the other topics."""
+        raws, self._raw = self._raw, {topic: [] for topic in self._topic_keys}
+        times, self._time = self._time, {topic: [] for topic in self._topic_keys}
+        self._buffered = 0
+        if raws[self._odom]:
+            self._odometry(raws[self._odom])
+        for topic, key in self._topic_keys.items():
+            if topic != self._odom and raws[topic]:
+                self._pending[topic].append(self._decode(topic, key, raws[topic],
+                                                         times[topic]))
+            if self._pending[topic]:
+                self._match(topic, key)
+
+    def _grow(self, rows: int) -> None:
+        if rows <= len(self.stamps):
+            return
+        size = max(rows, 2 * len(self.stamps))
+        self.stamps = np.resize(self.stamps, size)
+        for name, array in self.arrays.items():
+            grown = np.full((size, *array.shape[1:]), np.nan)
+            grown[:self.n] = array[:self.n]
+            self.arrays[name] = grown
+
+    def _odometry(self, raws: list[bytes]) -> None:
+        stamps, pose, twist = decode_odometry(self._reader, self._types[self._odom], raws)
+        previous = self.stamps[self.n - 1] if self.n else None
+        if np.any(np.diff(stamps) < 0) or (previous is not None and stamps[0] < previous):
+            raise _OdometryUnordered
+        # A lockstep plant re-publishes a step whose inputs timed out: the same stamp, the
+        # same state. Keep one row per stamp (the last copy).
+        last = np.append(np.diff(stamps) != 0, True)
+        stamps, pose, twist = stamps[last], pose[last], twist[last]
+        start = self.n - 1 if previous is not None and stamps[0] == previous else self.n
+        end = start + len(stamps)
+        self._grow(end)
+        rows = slice(start, end)
+        self.stamps[rows] = stamps
+        self.arrays['t'][self.n:end] = stamps[self.n - start:] / _NS_PER_S
+        ix = {label: i for i, label in enumerate(STATE_LABELS)}
+        state = self.arrays['state']
+        state[rows, ix['x']:ix['z'] + 1] = pose[:, :3]
+        state[rows, ix['theta']], state[rows, ix['psi']] = pitch_yaw_from_quaternion(
+            pose[:, 3:7])
+        state[rows, ix['u']:ix['w'] + 1] = twist[:, :3]
+        state[rows, ix['q']:ix['r'] + 1] = twist[:, 4:6]
+        self.n = end
+
+    def _decode(self, topic: str, key: str, raws: list[bytes], times: list[int]
+                ) -> tuple[np.ndarray, Any]:
+        msgtype = self._types[topic]
+        if key in _WRENCH_TARGETS:
+            stamps, wrench = decode_wrench(self._reader, msgtype, raws)
+            return stamps, wrench[:, _WRENCH_TARGETS[key][1]]
+        labels, data = decode_array(self._reader, msgtype, raws, f'{self._where} {topic}')
+        if key == 'controller_state':
+            labels, data = (labels[1:], data[:, 1:]) if labels[:1] == ('t',) else (labels, data)
+            if self.telemetry_labels is None:
+                self.telemetry_labels = labels
+                self.arrays['telemetry'] = np.full((len(self.stamps), len(labels)), np.nan)
+            elif labels != self.telemetry_labels:
+                raise ValueError(f'{self._where} {topic}: labels {labels} after '
+                                 f'{self.telemetry_labels}')
+        return np.asarray(times, dtype=np.int64), (labels, data)
+
+    def _match(self, topic: str, key: str) -> None:
+        """Write the pending messages of ``topic`` whose odometry has come; keep the others."""
+        if not self.n:
+            return
+        blocks, self._pending[topic] = self._pending[topic], []
+        known = self.stamps[:self.n]
+        for stamps, values in blocks:
+            ready = stamps <= known[-1]
+            if not ready.all():
+                later = ~ready
+                self._pending[topic].append(
+                    (stamps[later], values[later] if not isinstance(values, tuple)
+                     else (values[0], values[1][later])))
+            index, found = _rows_of(known, stamps[ready])
+            if isinstance(values, tuple):
+                self._write_array(key, values[0], values[1][ready][found], index)
+            else:
+                self.arrays[_WRENCH_TARGETS[key][0]][index] = values[ready][found]
+
+    def _write_array(self, key: str, labels: tuple[str, ...], data: np.ndarray,
+                     index: np.ndarray) -> None:
+        if key == 'controller_state':
+            self.arrays['telemetry'][index] = data
+            return
+        for j, column in enumerate(_columns(labels, PATH_ERROR_LABELS)):
+            if column is not None:
+                self.arrays['path_error'][index, j] = data[:, column]
+        if 't' in labels:
+            # The float64 t is exact; the stamp is t rounded to the nanosecond.
+            self.arrays['t'][index] = data[:, labels.index('t')]
+
+    def finish(self) -> RunLog:
+        """Decode what is buffered and return the log (messages still waiting are dropped)."""
+        self.flush()
+        n = self.n
+        a = {name: array[:n] for name, array in self.arrays.items()}
+        psi = STATE_LABELS.index('psi')
+        a['state'][:, psi] = np.unwrap(a['state'][:, psi])
+        return RunLog(a['t'], a['state'], a['path_error'], a['tau_cmd'], a['tau_applied'],
+                      a['disturbance'], a['telemetry'], self.telemetry_labels or (), n=n)
 
 
 def decode_diagnostics(raws: list[bytes], times: list[int], where: str
