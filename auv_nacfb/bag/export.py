@@ -4,6 +4,11 @@ One CSV per topic of the run (SI units in the headers, floats exact) and ``run_i
 viewer and unknown topics are skipped. The directory is written under a temporary name and
 renamed into place once every file is complete (:func:`~auv_nacfb.bag.files.atomic_output`):
 a full disk leaves no directory of truncated CSVs.
+
+The bag is streamed: the messages of a topic are decoded and appended to its CSV
+:data:`~auv_nacfb.bag.reader.READ_BLOCK` at a time, so the memory needed does not grow with
+the bag (psi is unwrapped across the blocks exactly as ``np.unwrap`` does it whole:
+:class:`Unwrap`).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from rosbags.highlevel import AnyReader
 from auv_nacfb.bag.common import BAD_INPUT, EXIT_OK, add_vehicle_argument, bad_input, check_out
 from auv_nacfb.bag.files import atomic_output, writing
 from auv_nacfb.bag.reader import (
+    READ_BLOCK,
     decode_array,
     decode_desired_path,
     decode_odometry,
@@ -28,6 +34,7 @@ from auv_nacfb.bag.reader import (
     select_vehicle,
 )
 from auv_nacfb.contract import load_contract
+from auv_nacfb.core.frames import pitch_yaw_from_quaternion
 
 _NS_PER_S = 1_000_000_000
 #: Units of the telemetry every controller starts with (contract controller_state labels);
@@ -45,16 +52,79 @@ def _header(name: str, unit: str) -> str:
     return f'{name} [{unit}]'
 
 
+def _csv_lines(ints: Sequence[np.ndarray], floats: np.ndarray) -> list[str]:
+    """Rows of integer columns, then float columns (``repr``: exact round trip)."""
+    int_rows = np.column_stack(ints).tolist() if ints else [[] for _ in range(len(floats))]
+    float_rows = np.asarray(floats, dtype=float).tolist()
+    return [','.join([*map(str, i), *map(repr, f)]) + '\n'
+            for i, f in zip(int_rows, float_rows, strict=True)]
+
+
 def write_csv(path: Path, header: Sequence[str], ints: Sequence[np.ndarray],
               floats: np.ndarray) -> int:
     """Write integer columns, then float columns (``repr``: exact round trip); return rows."""
-    int_rows = np.column_stack(ints).tolist() if ints else [[] for _ in range(len(floats))]
-    float_rows = np.asarray(floats, dtype=float).tolist()
     with writing(path), path.open('w', encoding='utf-8', newline='') as stream:
         stream.write(','.join(header) + '\n')
-        stream.writelines(','.join([*map(str, i), *map(repr, f)]) + '\n'
-                          for i, f in zip(int_rows, float_rows, strict=True))
-    return len(float_rows)
+        stream.writelines(_csv_lines(ints, floats))
+    return len(floats)
+
+
+class Unwrap:
+    """``np.unwrap`` (period 2 pi) of a series given a block at a time, bit for bit.
+
+    ``np.unwrap`` adds to each value the cumulative sum of the corrections of the steps up
+    to it; the sum is sequential, so carrying the last value and the sum so far over to
+    the next block gives the same floats as unwrapping the whole series.
+    """
+
+    def __init__(self) -> None:
+        self._last: float | None = None
+        self._correction = 0.0
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        """Return the next block ``p`` unwrapped."""
+        p = np.asarray(p, dtype=float)
+        if not len(p):
+            return p.copy()
+        ext = p if self._last is None else np.concatenate(([self._last], p))
+        dd = np.diff(ext)
+        ddmod = np.mod(dd + np.pi, 2.0 * np.pi) - np.pi
+        np.copyto(ddmod, np.pi, where=(ddmod == -np.pi) & (dd > 0))
+        correct = ddmod - dd
+        np.copyto(correct, 0.0, where=np.abs(dd) < np.pi)
+        total = np.cumsum(np.concatenate(([self._correction], correct)))[1:]
+        out = p.copy()
+        if self._last is None:
+            out[1:] = p[1:] + total
+        else:
+            out[:] = p + total
+        if len(total):
+            self._correction = float(total[-1])
+        self._last = float(p[-1])
+        return out
+
+
+class _TopicCsv:
+    """One topic's CSV, appended a block of messages at a time."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.rows = 0
+        self._stream: Any = None
+
+    def append(self, header: Sequence[str], ints: Sequence[np.ndarray],
+               floats: np.ndarray) -> None:
+        with writing(self.path):
+            if self._stream is None:
+                self._stream = self.path.open('w', encoding='utf-8', newline='')
+                self._stream.write(','.join(header) + '\n')
+            self._stream.writelines(_csv_lines(ints, floats))
+        self.rows += len(floats)
+
+    def close(self) -> None:
+        if self._stream is not None:
+            with writing(self.path):
+                self._stream.close()
 
 
 def export_bag(path: str | Path, out: str | Path, vehicle: str | None = None) -> dict[str, int]:
@@ -69,6 +139,7 @@ def export_bag(path: str | Path, out: str | Path, vehicle: str | None = None) ->
     has the position, the quaternion, theta and psi (psi unwrapped, as
     :func:`~auv_nacfb.bag.reader.read_run_bag` gives it) and the body twist. Viewer topics
     (``/tf``, ``/tf_static``, ``/auv/markers``, ``/auv/trail``) and unknown topics are skipped.
+    The messages are streamed (module docstring).
 
     Returns
     -------
@@ -82,7 +153,6 @@ def export_bag(path: str | Path, out: str | Path, vehicle: str | None = None) ->
         ``out`` is left behind.
     """
     from auv_nacfb.bag.writer import typestore
-    from auv_nacfb.core.frames import pitch_yaw_from_quaternion
 
     bag = resolve_bag_path(path)
     out = Path(out)
@@ -91,73 +161,138 @@ def export_bag(path: str | Path, out: str | Path, vehicle: str | None = None) ->
             atomic_output(out) as dest:
         types = {c.topic: c.msgtype for c in reader.connections}
         contract = select_vehicle(types, vehicle, load_contract(), bag)
-        by_name = {spec.name: spec for spec in contract.topics.values()}
         if not any(c.topic == contract.topic('odom').name and c.msgcount
                    for c in reader.connections):
             raise ValueError(f'{bag} is not a readable auv_nacfb run bag: no '
                              f"{contract.topic('odom').name} messages (topics: {sorted(types)})")
-        raws: dict[str, list[bytes]] = {}
-        times: dict[str, list[int]] = {}
-        for connection, timestamp, raw in reader.messages():
-            raws.setdefault(connection.topic, []).append(raw)
-            times.setdefault(connection.topic, []).append(timestamp)
         dest.mkdir()
-        written: dict[str, int] = {}
-        order = {spec.name: i for i, spec in enumerate(contract.topics.values())}
-        for topic in sorted(raws, key=lambda name: (order.get(name, len(order)), name)):
-            spec = by_name.get(topic)
-            key = spec.key if spec is not None else None
-            log_time = np.asarray(times[topic], dtype=np.int64)
-            msgtype = types[topic]
-            if key == 'odom':
-                stamps, pose, twist = decode_odometry(reader, msgtype, raws[topic])
-                theta, psi = pitch_yaw_from_quaternion(pose[:, 3:7])
-                header = ['log_time [ns]', 'stamp [ns]', 't [s]',
-                          *(_header(n, 'm') for n in 'xyz'),
-                          *(_header(n, '1') for n in ('qx', 'qy', 'qz', 'qw')),
-                          'theta [rad]', 'psi [rad]', *(_header(n, 'm/s') for n in 'uvw'),
-                          *(_header(n, 'rad/s') for n in 'pqr')]
-                floats = np.column_stack((stamps / _NS_PER_S, pose, theta, np.unwrap(psi),
-                                          twist))
-                written['odom.csv'] = write_csv(dest / 'odom.csv', header, [log_time, stamps],
-                                                floats)
-            elif key in ('wrench_cmd', 'wrench_applied', 'disturbance'):
-                stamps, wrench = decode_wrench(reader, msgtype, raws[topic])
-                fields = list(spec.fields.items())
-                header = ['log_time [ns]', 'stamp [ns]', 't [s]',
-                          *(_header(n, f['unit']) for n, f in fields)]
-                floats = np.column_stack([stamps / _NS_PER_S] + [
-                    wrench[:, _WRENCH_FIELDS[f['field']]] for _, f in fields])
-                written[f'{key}.csv'] = write_csv(dest / f'{key}.csv', header,
-                                                  [log_time, stamps], floats)
-            elif key in ('path_error', 'controller_state'):
-                labels, data = decode_array(reader, msgtype, raws[topic], f'{bag} {topic}')
-                units = dict(zip(spec.labels, spec.units, strict=True)) if spec.units else {}
-                units = {**COMMON_TELEMETRY_UNITS, **units}
-                header = ['log_time [ns]', *(_header(n, units.get(n, '?')) for n in labels)]
-                written[f'{key}.csv'] = write_csv(dest / f'{key}.csv', header, [log_time], data)
-            elif key == 'desired_path':
-                points = decode_desired_path(reader, raws[topic], msgtype)
-                written['desired_path.csv'] = write_csv(
-                    dest / 'desired_path.csv', [_header(n, 'm') for n in 'xyz'], [], points)
-            elif key == 'clock':
-                clock = np.array([
-                    int(m.clock.sec) * _NS_PER_S + int(m.clock.nanosec) for m in
-                    (reader.deserialize(raw, msgtype) for raw in raws[topic])], dtype=np.int64)
-                written['clock.csv'] = write_csv(dest / 'clock.csv',
-                                                 ['log_time [ns]', 'clock [ns]', 't [s]'],
+        exporter = _Exporter(reader, contract, types, bag, dest)
+        try:
+            for connection, timestamp, raw in reader.messages():
+                exporter.add(connection.topic, timestamp, raw)
+            exporter.flush()
+        finally:
+            exporter.close()
+        return exporter.written()
+
+
+class _Exporter:
+    """The CSVs of one bag, fed its messages in log-time order."""
+
+    def __init__(self, reader: AnyReader, contract: Any, types: dict[str, str], bag: Path,
+                 dest: Path) -> None:
+        self._reader, self._types, self._bag, self._dest = reader, types, bag, dest
+        self._specs = {spec.name: spec for spec in contract.topics.values()}
+        self._order = {spec.name: i for i, spec in enumerate(contract.topics.values())}
+        self._raws: dict[str, list[bytes]] = {}
+        self._times: dict[str, list[int]] = {}
+        self._files: dict[str, _TopicCsv] = {}
+        self._counts: dict[str, int] = {}
+        self._last: dict[str, bytes] = {}          # desired_path, run_info: the last one
+        self._psi: dict[str, Unwrap] = {}
+
+    def _key(self, topic: str) -> str | None:
+        spec = self._specs.get(topic)
+        return spec.key if spec is not None else None
+
+    def add(self, topic: str, log_time: int, raw: bytes) -> None:
+        """Take one message; decode and write its topic's block once it is full."""
+        self._counts[topic] = self._counts.get(topic, 0) + 1
+        key = self._key(topic)
+        if key in ('desired_path', 'run_info'):
+            self._last[topic] = raw
+        elif key in _BLOCK_KEYS:
+            self._raws.setdefault(topic, []).append(raw)
+            self._times.setdefault(topic, []).append(log_time)
+            if len(self._raws[topic]) >= READ_BLOCK:
+                self._write_block(topic)
+
+    def flush(self) -> None:
+        """Write the blocks still buffered and the last-message topics."""
+        for topic in list(self._raws):
+            self._write_block(topic)
+        for topic, raw in self._last.items():
+            msgtype, key = self._types[topic], self._key(topic)
+            if key == 'desired_path':
+                points = decode_desired_path(self._reader, [raw], msgtype)
+                self._csv(topic, 'desired_path.csv').append(
+                    [_header(n, 'm') for n in 'xyz'], [], points)
+            else:
+                text = self._reader.deserialize(raw, msgtype).data
+                path = self._dest / 'run_info.json'
+                with writing(path):
+                    path.write_text(json.dumps(json.loads(text), indent=2, sort_keys=True)
+                                    + '\n', encoding='utf-8')
+
+    def close(self) -> None:
+        """Close every CSV."""
+        for file in self._files.values():
+            file.close()
+
+    def _csv(self, topic: str, name: str) -> _TopicCsv:
+        if topic not in self._files:
+            self._files[topic] = _TopicCsv(self._dest / name)
+        return self._files[topic]
+
+    def _write_block(self, topic: str) -> None:
+        raws, self._raws[topic] = self._raws[topic], []
+        log_time = np.asarray(self._times[topic], dtype=np.int64)
+        self._times[topic] = []
+        if not raws:
+            return
+        reader, msgtype, spec = self._reader, self._types[topic], self._specs[topic]
+        key = spec.key
+        if key == 'odom':
+            stamps, pose, twist = decode_odometry(reader, msgtype, raws)
+            theta, psi = pitch_yaw_from_quaternion(pose[:, 3:7])
+            header = ['log_time [ns]', 'stamp [ns]', 't [s]',
+                      *(_header(n, 'm') for n in 'xyz'),
+                      *(_header(n, '1') for n in ('qx', 'qy', 'qz', 'qw')),
+                      'theta [rad]', 'psi [rad]', *(_header(n, 'm/s') for n in 'uvw'),
+                      *(_header(n, 'rad/s') for n in 'pqr')]
+            unwrap = self._psi.setdefault(topic, Unwrap())
+            floats = np.column_stack((stamps / _NS_PER_S, pose, theta, unwrap(psi), twist))
+            self._csv(topic, 'odom.csv').append(header, [log_time, stamps], floats)
+        elif key in ('wrench_cmd', 'wrench_applied', 'disturbance'):
+            stamps, wrench = decode_wrench(reader, msgtype, raws)
+            fields = list(spec.fields.items())
+            header = ['log_time [ns]', 'stamp [ns]', 't [s]',
+                      *(_header(n, f['unit']) for n, f in fields)]
+            floats = np.column_stack([stamps / _NS_PER_S] + [
+                wrench[:, _WRENCH_FIELDS[f['field']]] for _, f in fields])
+            self._csv(topic, f'{key}.csv').append(header, [log_time, stamps], floats)
+        elif key in ('path_error', 'controller_state'):
+            labels, data = decode_array(reader, msgtype, raws, f'{self._bag} {topic}')
+            units = dict(zip(spec.labels, spec.units, strict=True)) if spec.units else {}
+            units = {**COMMON_TELEMETRY_UNITS, **units}
+            header = ['log_time [ns]', *(_header(n, units.get(n, '?')) for n in labels)]
+            self._csv(topic, f'{key}.csv').append(header, [log_time], data)
+        else:   # clock
+            clock = np.array([
+                int(m.clock.sec) * _NS_PER_S + int(m.clock.nanosec) for m in
+                (reader.deserialize(raw, msgtype) for raw in raws)], dtype=np.int64)
+            self._csv(topic, 'clock.csv').append(['log_time [ns]', 'clock [ns]', 't [s]'],
                                                  [log_time, clock],
                                                  (clock / _NS_PER_S)[:, None])
+
+    def written(self) -> dict[str, int]:
+        """File name -> rows, ``'skipped: TOPIC'`` -> messages, in the contract's order."""
+        written: dict[str, int] = {}
+        for topic in sorted(self._counts,
+                            key=lambda name: (self._order.get(name, len(self._order)), name)):
+            key = self._key(topic)
+            if topic in self._files:
+                written[self._files[topic].path.name] = self._files[topic].rows
             elif key == 'run_info':
-                text = reader.deserialize(raws[topic][-1], msgtype).data
-                with writing(dest / 'run_info.json'):
-                    (dest / 'run_info.json').write_text(
-                        json.dumps(json.loads(text), indent=2, sort_keys=True) + '\n',
-                        encoding='utf-8')
                 written['run_info.json'] = 1
             else:
-                written[f'skipped: {topic}'] = len(raws[topic])
-    return written
+                written[f'skipped: {topic}'] = self._counts[topic]
+        return written
+
+
+#: The topics exported a block of messages at a time (desired_path and run_info: the last).
+_BLOCK_KEYS = ('odom', 'wrench_cmd', 'wrench_applied', 'disturbance', 'path_error',
+               'controller_state', 'clock')
 
 
 def add_export_parser(subparsers: Any) -> argparse.ArgumentParser:
