@@ -112,12 +112,16 @@ def simulate_to_directory(scenario: Scenario, out: str | Path, controller: str |
     t0 = time.perf_counter()
     result = run(scenario, controller)
     wall['simulate'] = time.perf_counter() - t0
+    status = result.status
     with staged_entries(out, RUN_ARTEFACTS_ORDER, replace=present) as stage:
         t0 = time.perf_counter()
-        metadata = run_metadata(scenario, controller, result.status)
+        metadata = run_metadata(scenario, controller, status)
         with writing(stage / 'bag'):
             write_run_bag(stage / 'bag', result.log, scenario.desired_path_points(), metadata,
                           viewer=True)
+        # The bag holds the run now; the KPIs and figures come from it. Dropping the
+        # in-process log first keeps one copy of the arrays in memory, not two.
+        del result
         _write_config(stage / 'config.yaml', scenario.config)
         wall['write_bag'] = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -125,8 +129,7 @@ def simulate_to_directory(scenario: Scenario, out: str | Path, controller: str |
         metrics = metrics_document(bag.log, bag.metadata, scenario.vehicle.tau_max, settings)
         wall['read_bag_and_kpis'] = time.perf_counter() - t0
         paths = _finish_run_dir(stage, bag, metrics, controller, scenario, wall, figures)
-    return RunSummary(out, metrics, [out / 'figures' / path.name for path in paths],
-                      result.status)
+    return RunSummary(out, metrics, [out / 'figures' / path.name for path in paths], status)
 
 
 def _write_config(path: Path, config: dict) -> None:
