@@ -75,9 +75,10 @@ def _stacked(rows: int, title: str, height: float = 2.2) -> tuple[Figure, Any]:
 def _save(fig: Figure, target: Path) -> Path:
     """Lay out ``fig``, write it to ``target`` at :data:`DPI`, close it and return ``target``.
 
-    A closed figure is a reference cycle holding copies of its lines' data (9.6 MB per
+    A closed figure is a reference cycle holding copies of its lines' data (megabytes per
     line of a 2000 s run): it is collected here, before the next figure, so the figures'
-    memory does not add up (a 2000 s run peaked at 383 MB instead of 267 MB without it).
+    memory does not add up (the eight figures of a 2000 s run read from its bag: 383 MB
+    peak without it, 267 MB with it).
     """
     import gc
 
