@@ -120,7 +120,7 @@ def test_trail_message_size_does_not_grow_with_the_run(tmp_path: Path) -> None:
 def test_bag_bytes_per_simulated_second_hold_from_400_to_2000_s(tmp_path: Path) -> None:
     """Bytes per simulated second of a 400 s and a 2000 s viewer bag within 10 %.
 
-    With the old trail (every point so far in each message) the 2000 s bag was 2.9 times
+    With the old trail (every point so far in each message) the 2000 s bag was 3.2 times
     the bytes per second of the 400 s one at these 10 Hz rows.
     """
     rates = [_bag_bytes(_bag(tmp_path / f'run{s}', rows=10 * s, dt=0.1)) / s
