@@ -17,8 +17,6 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-import auv_nacfb
-
 #: The command the child runs, ``auv-nacfb`` without an installed entry point.
 _CLI = 'import sys; from auv_nacfb.cli import main; sys.exit(main())'
 
@@ -41,7 +39,7 @@ def measure_sim(duration: float, out: Path, figures: bool = False) -> dict:
     RuntimeError
         If the child exits with a non-zero status (its stderr is in the message).
     """
-    root = str(Path(auv_nacfb.__file__).resolve().parent.parent)
+    root = str(Path(__file__).resolve().parents[2])    # the directory holding auv_nacfb/
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join(p for p in (root, env.get('PYTHONPATH')) if p)
     argv = [sys.executable, '-c', _CLI, 'sim', '--duration', repr(float(duration)),
