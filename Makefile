@@ -30,8 +30,8 @@ $(VENV)/.installed: requirements.txt setup.py setup.cfg package.xml auv_nacfb/__
 
 venv: $(VENV)/.installed  ## create or update the virtualenv (pinned requirements + package)
 
-demo: venv  ## run the paper's spiral through the ROS 2 node graph into runs/demo (LIVE=1: + Foxglove)
-	$(VENV)/bin/auv-nacfb demo --out runs/demo$(if $(LIVE), --live)
+demo: venv  ## the paper's spiral through the ROS 2 node graph into runs/demo (LIVE=1, ARRANGEMENT=separate)
+	$(VENV)/bin/auv-nacfb demo --out runs/demo$(if $(LIVE), --live)$(if $(ARRANGEMENT), --arrangement $(ARRANGEMENT))
 
 demo-two: venv  ## two vehicles (NACFB, SMC) in one graph into runs/two_vehicles (LIVE=1: + Foxglove)
 	$(VENV)/bin/auv-nacfb demo --two-vehicles --out runs/two_vehicles$(if $(LIVE), --live)
@@ -49,7 +49,7 @@ test: venv  ## lint, then run the whole test suite (PYTEST_ARGS='-m "not slow"' 
 lint: venv  ## ruff check only
 	$(VENV)/bin/ruff check $(LINT_PATHS)
 
-bench: venv  ## run the benchmarks (python -m auv_nacfb.bench $(BENCH_ARGS))
+bench: venv  ## loop, graph vs floor, latency, bags, memory -> runs/bench/bench.json (BENCH_ARGS=--compare OLD.json)
 	$(PY) -m auv_nacfb.bench $(BENCH_ARGS)
 
 bench-realtime: venv  ## realtime graph latency benchmark (python -m auv_nacfb.bench_realtime $(BENCH_ARGS))
