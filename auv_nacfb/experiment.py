@@ -104,6 +104,7 @@ def simulate_to_directory(scenario: Scenario, out: str | Path, controller: str |
     """
     from auv_nacfb.bag.reader import read_run_bag
     from auv_nacfb.bag.writer import write_run_bag
+    from auv_nacfb.plots import FIGURE_TELEMETRY
 
     controller = controller or scenario.controller_type
     settings = kpi_settings_from_config(scenario.config)
@@ -126,11 +127,13 @@ def simulate_to_directory(scenario: Scenario, out: str | Path, controller: str |
         _write_config(stage / 'config.yaml', scenario.config)
         wall['write_bag'] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        bag = read_run_bag(stage / 'bag')
+        # only the telemetry the figures draw (none for the KPIs): less memory
+        bag = read_run_bag(stage / 'bag', telemetry=FIGURE_TELEMETRY if figures else False)
         metrics = metrics_document(bag.log, bag.metadata, scenario.vehicle.tau_max, settings)
         wall['read_bag_and_kpis'] = time.perf_counter() - t0
         paths = _finish_run_dir(stage, bag, metrics, controller, scenario, wall, figures)
     return RunSummary(out, metrics, [out / 'figures' / path.name for path in paths], status)
+
 
 
 def _write_config(path: Path, config: dict) -> None:

@@ -27,6 +27,8 @@ FIGURE_NAMES = ('fig06_path_3d.png', 'fig07_xy.png', 'fig08_xz.png', 'fig09_path
                 'fig10_velocities.png', 'fig11_angles.png', 'fig12_nn_estimates.png',
                 'fig13_control_inputs.png')
 NN_ESTIMATES = (('est_u', 'surge', 'N'), ('est_q', 'pitch', 'N m'), ('est_r', 'yaw', 'N m'))
+#: The telemetry the figures draw (a log read for them needs no other column).
+FIGURE_TELEMETRY = tuple(name for name, _, _ in NN_ESTIMATES)
 DPI = 120
 _DESIRED = {'color': 'k', 'linestyle': '--', 'linewidth': 1.2, 'label': 'desired path',
             'zorder': 5}

@@ -288,3 +288,22 @@ def test_bag_figures_report_bytes_per_second_and_peak_memory() -> None:
         assert figures['peak_rss_bytes'][key] > 10 * 2**20
     assert figures['peak_rss_longest_bytes'] == figures['peak_rss_bytes']['2']
     assert figures['bytes_per_sim_s_spread'] >= 0.0
+
+
+@pytest.mark.parametrize('streamed', [True, False])
+def test_telemetry_can_be_left_out_or_chosen(plain_bag: Path, monkeypatch: pytest.MonkeyPatch,
+                                             streamed: bool) -> None:
+    """telemetry=False: no columns; a label list: those the bag has, in its order."""
+    if not streamed:     # the whole read (odometry going backwards) selects the same
+        monkeypatch.setattr(reader_module, '_read_streamed', lambda *args: (
+            _ for _ in ()).throw(reader_module._OdometryUnordered))
+    full = read_run_bag(plain_bag).log
+    none = read_run_bag(plain_bag, telemetry=False).log
+    assert none.telemetry_labels == () and none.telemetry.shape == (full.n, 0)
+    chosen = read_run_bag(plain_bag, telemetry=('est_q', 'no_such_label', 'u_c')).log
+    assert chosen.telemetry_labels == ('est_q', 'u_c')
+    columns = [full.telemetry_labels.index(name) for name in ('est_q', 'u_c')]
+    np.testing.assert_array_equal(chosen.telemetry, full.telemetry[:, columns])
+    for log in (none, chosen):
+        for name in ARRAYS[:-1]:
+            np.testing.assert_array_equal(getattr(log, name), getattr(full, name))

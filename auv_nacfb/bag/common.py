@@ -112,11 +112,11 @@ class LoadedRun:
 
 
 def load_run(path: str | Path, vehicle: str | None = None,
-             telemetry: bool = True) -> LoadedRun:
+             telemetry: bool | Sequence[str] = True) -> LoadedRun:
     """Read a bag (one ``vehicle`` of several) and compute its KPIs with its own configuration.
 
-    ``telemetry=False`` leaves the controller's telemetry out (the KPIs do not need it;
-    ``info`` reads so, in less memory).
+    ``telemetry``: as :func:`~auv_nacfb.bag.reader.read_run_bag` takes it; the KPIs do not
+    need any (``info`` reads none, ``plot`` the columns of its figures: less memory).
 
     Raises
     ------

@@ -48,11 +48,11 @@ def plot_bag(path: str | Path, out: str | Path | None = None,
         A figure cannot be written (full disk, read-only file system, ...); ``out`` is not
         left behind.
     """
-    from auv_nacfb.plots import make_figures
+    from auv_nacfb.plots import FIGURE_TELEMETRY, make_figures
     bag = resolve_bag_path(path)
     target = Path(out) if out is not None else default_figures_dir(bag, vehicle)
     check_out(target, [bag])
-    loaded = load_run(bag, vehicle)
+    loaded = load_run(bag, vehicle, telemetry=FIGURE_TELEMETRY)
     with atomic_output(target) as dest:
         files = make_figures([(run_label(loaded.run.metadata), loaded.run.log)],
                              loaded.run.desired_path, dest, vehicle_limits=loaded.inputs.tau_max)

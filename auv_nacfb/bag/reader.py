@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -396,7 +396,8 @@ def _metadata(reader: AnyReader, raws: dict[str, list[bytes]], run_info: str, ms
 
 
 def read_run_bag(path: str | Path, contract: Contract | None = None,
-                 vehicle: str | None = None, telemetry: bool = True) -> RunBag:
+                 vehicle: str | None = None,
+                 telemetry: bool | Sequence[str] = True) -> RunBag:
     """Read a run bag written by :func:`~auv_nacfb.bag.writer.write_run_bag` (or recorded live).
 
     The messages are streamed (module docstring): the memory needed is the log's arrays
@@ -412,9 +413,10 @@ def read_run_bag(path: str | Path, contract: Contract | None = None,
     vehicle : str, optional
         The vehicle to read, ``'vehicle1'`` or ``'/vehicle1'`` (:func:`select_vehicle`);
         needed only when the bag holds several.
-    telemetry : bool
-        Read ``/auv/controller/state`` too; without it the log has no telemetry columns
-        (what the KPIs need is all there, in less memory).
+    telemetry : bool or sequence of str
+        Read ``/auv/controller/state`` (True), not at all (False: the log has no telemetry
+        columns; what the KPIs need is all there, in less memory), or only the telemetry
+        of these labels (those the bag has, in this order; what the figures draw).
 
     Returns
     -------
@@ -441,15 +443,21 @@ def read_run_bag(path: str | Path, contract: Contract | None = None,
                 counts[connection.topic] += connection.msgcount
             contract = select_vehicle(counts, vehicle, contract, bag_path)
             spec = {key: contract.topic(key) for key in keys}
-            if not telemetry:
+            if telemetry is False:
                 del spec['controller_state']
+            wanted = None if isinstance(telemetry, bool) else tuple(telemetry)
             odom = spec['odom'].name
             if counts.get(odom, 0) == 0:
                 raise _bag_error(bag_path, f'no {odom} messages (topics: {sorted(counts)})')
             try:
-                run, raws, times = _read_streamed(reader, spec, types, counts[odom], bag_path)
+                run, raws, times = _read_streamed(reader, spec, types, counts[odom], bag_path,
+                                                  wanted)
             except _OdometryUnordered:
                 run, raws, times = _read_whole(reader, spec, types, counts, bag_path)
+                if wanted is not None:
+                    columns = _telemetry_columns(run.telemetry_labels, wanted)
+                    run.telemetry = run.telemetry[:, columns]
+                    run.telemetry_labels = tuple(run.telemetry_labels[c] for c in columns)
             metadata = _metadata(reader, raws, spec['run_info'].name,
                                  types.get(spec['run_info'].name, ''), bag_path,
                                  contract.namespace)
@@ -465,6 +473,11 @@ def read_run_bag(path: str | Path, contract: Contract | None = None,
                                                  f"{bag_path} {spec['diagnostics'].name}"),
                   vehicle=contract.namespace,
                   vehicles=tuple(contract.vehicle_namespaces(counts)) or (contract.namespace,))
+
+
+def _telemetry_columns(labels: tuple[str, ...], wanted: tuple[str, ...]) -> list[int]:
+    """Columns of the ``wanted`` labels that ``labels`` has, in ``wanted``'s order."""
+    return [labels.index(name) for name in wanted if name in labels]
 
 
 class _OdometryUnordered(Exception):
@@ -487,7 +500,7 @@ def _read_whole(reader: AnyReader, spec: dict, types: dict[str, str], counts: Co
 
 
 def _read_streamed(reader: AnyReader, spec: dict, types: dict[str, str], capacity: int,
-                   bag_path: Path
+                   bag_path: Path, telemetry: tuple[str, ...] | None = None
                    ) -> tuple[RunLog, dict[str, list[bytes]], dict[str, list[int]]]:
     """Stream the run's topics into a :class:`_RowBuilder`; keep the few other messages.
 
@@ -499,7 +512,7 @@ def _read_streamed(reader: AnyReader, spec: dict, types: dict[str, str], capacit
     _OdometryUnordered
         The odometry stamps go backwards (:func:`_read_whole` reads such a bag).
     """
-    builder = _RowBuilder(reader, spec, types, capacity, bag_path)
+    builder = _RowBuilder(reader, spec, types, capacity, bag_path, telemetry)
     rows = {spec[key].name for key in ROW_TOPICS if key in spec}
     others = {spec[key].name for key in ('desired_path', 'run_info', 'diagnostics')}
     raws: dict[str, list[bytes]] = {topic: [] for topic in others}
@@ -521,10 +534,13 @@ class _RowBuilder:
     repeated stamp), the other topics matched to them by stamp: as :func:`_rebuild` does
     for a whole bag, for odometry that arrives in stamp order (it does in the writer's and
     the recorder's bags). A message stamped after the last odometry decoded waits for it.
+    ``telemetry``: the labels to keep (None: all).
     """
 
     def __init__(self, reader: AnyReader, spec: dict, types: dict[str, str], capacity: int,
-                 bag_path: Path) -> None:
+                 bag_path: Path, telemetry: tuple[str, ...] | None = None) -> None:
+        self._wanted = telemetry
+        self._labels: tuple[str, ...] | None = None      # the bag's telemetry labels
         self._reader, self._types, self._where = reader, types, bag_path
         self._topic_keys = {spec[key].name: key for key in ROW_TOPICS if key in spec}
         self._odom = spec['odom'].name
@@ -611,12 +627,18 @@ class _RowBuilder:
         labels, data = decode_array(self._reader, msgtype, raws, f'{self._where} {topic}')
         if key == 'controller_state':
             labels, data = (labels[1:], data[:, 1:]) if labels[:1] == ('t',) else (labels, data)
-            if self.telemetry_labels is None:
-                self.telemetry_labels = labels
-                self.arrays['telemetry'] = np.full((len(self.stamps), len(labels)), np.nan)
-            elif labels != self.telemetry_labels:
+            if self._labels is None:
+                self._labels = labels
+                columns = (list(range(len(labels))) if self._wanted is None
+                           else _telemetry_columns(labels, self._wanted))
+                self._columns = columns
+                self.telemetry_labels = tuple(labels[c] for c in columns)
+                self.arrays['telemetry'] = np.full((len(self.stamps), len(columns)), np.nan)
+            elif labels != self._labels:
                 raise ValueError(f'{self._where} {topic}: labels {labels} after '
-                                 f'{self.telemetry_labels}')
+                                 f'{self._labels}')
+            if self._wanted is not None:
+                data = data[:, self._columns]
         return np.asarray(times, dtype=np.int64), (labels, data)
 
     def _match(self, topic: str, key: str) -> None:
@@ -733,10 +755,10 @@ def _rebuild(reader: AnyReader, spec: dict, types: dict[str, str], raws: dict[st
     last = np.append(np.diff(stamps) != 0, True)
     stamps, pose, twist = stamps[last], pose[last], twist[last]
 
-    state_topic = spec['controller_state'].name
+    state_topic = spec['controller_state'].name if 'controller_state' in spec else None
     telemetry_labels: tuple[str, ...] = ()
     telemetry = None
-    if raws.get(state_topic):
+    if state_topic is not None and raws.get(state_topic):
         labels, telemetry = decode_array(reader, types[state_topic], raws[state_topic],
                                           f'{bag_path} {state_topic}')
         telemetry_labels = labels[1:] if labels[:1] == ('t',) else labels
