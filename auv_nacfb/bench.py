@@ -37,7 +37,6 @@ import json
 import math
 import os
 import platform
-import shutil
 import statistics
 import subprocess
 import sys
@@ -427,100 +426,32 @@ def measure_realtime(config: Settings, work: Path, out: TextIO) -> Section:
     return Section(dict(raw, duration_s=config.realtime_s), figures)
 
 
-def _peak_rss_of(command: Sequence[str], log: Path) -> tuple[int, float]:
-    """Run ``command``; return (exit code, its peak RSS in bytes). Linux: ru_maxrss in KiB."""
-    with log.open('wb') as sink:
-        popen = subprocess.Popen(list(command), stdout=sink, stderr=subprocess.STDOUT,
-                                 stdin=subprocess.DEVNULL)
-    try:
-        _, status, usage = os.wait4(popen.pid, 0)
-    except BaseException:
-        popen.kill()       # ours, by PID
-        popen.wait()
-        raise
-    popen.returncode = os.waitstatus_to_exitcode(status)
-    scale = 1 if sys.platform == 'darwin' else 1024
-    return popen.returncode, float(usage.ru_maxrss * scale)
-
-
-def sim_subprocess_figures(durations: Sequence[float], work: Path) -> dict[str, Any]:
-    """Stand-in for ``bag.bench.bag_figures``: ``auv-nacfb sim`` subprocesses, sizes, RSS."""
-    result: dict[str, Any] = {'bytes_per_sim_s': {}, 'bag_bytes': {}, 'peak_rss_bytes': {}}
-    for duration in durations:
-        run_dir = work / f'sim-{duration:g}'
-        shutil.rmtree(run_dir, ignore_errors=True)
-        code, rss = _peak_rss_of(
-            [sys.executable, '-m', 'auv_nacfb.cli', 'sim', '--out', str(run_dir),
-             '--duration', repr(float(duration)), '--no-figures'], work / f'sim-{duration:g}.log')
-        if code != 0:
-            raise RuntimeError(f'auv-nacfb sim --duration {duration:g} exited {code}; '
-                               f'log in {work}')
-        size = sum(p.stat().st_size for p in (run_dir / 'bag').rglob('*') if p.is_file())
-        result['bag_bytes'][duration] = size
-        result['bytes_per_sim_s'][duration] = size / duration
-        result['peak_rss_bytes'][duration] = rss
-        shutil.rmtree(run_dir, ignore_errors=True)
-    return result
-
-
-def _flatten(raw: Any, prefix: str = '') -> dict[str, Any]:
-    if isinstance(raw, Mapping):
-        flat: dict[str, Any] = {}
-        for key, value in raw.items():
-            flat.update(_flatten(value, f'{prefix}.{key}' if prefix else str(key)))
-        return flat
-    return {prefix: raw}
-
-
-def _duration_in(path: str, duration: float) -> bool:
-    words = path.replace('_', '.').replace('-', '.').split('.')
-    return any(w.rstrip('s') in (f'{duration:g}', f'{duration:.1f}') for w in words)
-
-
 def bag_values(raw: Mapping[str, Any],
                durations: Sequence[float]) -> tuple[dict[float, float], float | None]:
-    """Read (bytes per simulated second by duration, peak RSS bytes) from ``raw``.
+    """Read (bytes per simulated second by duration, peak RSS bytes of the longest run).
 
-    The one place that knows the keys of ``bag_figures``' answer: any number whose key path
-    holds ``bytes_per`` and the duration; for the RSS a path holding ``rss``, of the longest
-    duration if several, its unit from the key (``_mb``, ``_kb``, else bytes).
+    ``raw`` is :func:`auv_nacfb.bag.bench.bag_figures`' answer (its docstring has the keys).
 
     Raises
     ------
     KeyError
-        A figure is not found (the message lists the keys there are).
+        A figure is missing (the message lists the keys there are).
     """
-    flat = {path: value for path, value in _flatten(raw).items()
-            if isinstance(value, (int, float)) and not isinstance(value, bool)}
-    per_s: dict[float, float] = {}
-    for duration in durations:
-        found = [v for p, v in flat.items() if 'bytes_per' in p and _duration_in(p, duration)]
-        if not found:
-            raise KeyError(f'no bytes per simulated second for {duration:g} s among '
-                           f'{sorted(flat)}')
-        per_s[duration] = float(found[0])
-    rss_paths = [p for p in flat if 'rss' in p.lower()]
-    longest = [p for p in rss_paths if _duration_in(p, max(durations))]
-    path = (longest or rss_paths or [None])[0]
-    if path is None:
-        return per_s, None
-    key = path.lower().rsplit('.', 1)[-1]
-    scale = (2 ** 20 if key.endswith(('mb', 'mib')) else
-             2 ** 10 if key.endswith(('kb', 'kib')) else 1)
-    return per_s, float(flat[path]) * scale
+    try:
+        per_s = {d: float(raw['bag_bytes_per_sim_s'][f'{d:g}']) for d in durations}
+    except KeyError as missing:
+        raise KeyError(f'bag_figures has no bag_bytes_per_sim_s for {missing} among '
+                       f'{sorted(raw)}') from None
+    rss = raw.get('peak_rss_longest_bytes')
+    return per_s, None if rss is None else float(rss)
 
 
 def measure_bags(config: Settings, work: Path, out: TextIO) -> Section:
     """Sections ``bags`` and ``memory`` (one set of runs): bytes/simulated s, peak RSS."""
     durations = config.bag_durations
-    try:
-        from auv_nacfb.bag.bench import bag_figures
-        source = 'auv_nacfb.bag.bench.bag_figures'
-        raw = bag_figures(durations=durations)
-    except ImportError:
-        source = 'auv-nacfb sim subprocesses (no bag.bench)'
-        (work / 'bags').mkdir(parents=True, exist_ok=True)
-        raw = sim_subprocess_figures(durations, work / 'bags')
+    from auv_nacfb.bag.bench import bag_figures
+    source = 'auv_nacfb.bag.bench.bag_figures'
+    raw = bag_figures(durations=durations)
     per_s, rss = bag_values(raw, durations)
     short, long = durations
     ratio = per_s[long] / per_s[short]

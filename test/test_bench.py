@@ -348,15 +348,10 @@ def test_a_failed_arrangement_is_an_error_and_the_rest_is_kept(tmp_path, fake_do
     assert 'did not finish cleanly' in section.errors['graph.composed']
 
 
-@pytest.mark.parametrize('raw', [
-    {'bytes_per_sim_s': {200: 2.0e5, 2000: 2.1e5}, 'peak_rss_mb': 250.0},
-    {'200': {'bag_bytes_per_sim_s': 2.0e5}, '2000': {'bag_bytes_per_sim_s': 2.1e5,
-                                                      'peak_rss_mb': 250.0}},
-    {'bytes_per_simulated_s_200s': 2.0e5, 'bytes_per_simulated_s_2000s': 2.1e5,
-     'sim_2000s_peak_rss_bytes': 250.0 * 2 ** 20},
-])
-def test_bag_values_read_the_shapes_bag_figures_may_answer(raw):
-    """Bytes per simulated second per duration and the RSS (its unit from the key)."""
+def test_bag_values_read_bag_figures_answer():
+    """Bytes per simulated second per duration and the longest run's RSS, as documented."""
+    raw = {'bag_bytes_per_sim_s': {'200': 2.0e5, '2000': 2.1e5},
+           'peak_rss_longest_bytes': 250.0 * 2 ** 20}
     per_s, rss = bench.bag_values(raw, (200.0, 2000.0))
     assert per_s == {200.0: 2.0e5, 2000.0: 2.1e5}
     assert rss == 250.0 * 2 ** 20
@@ -364,8 +359,8 @@ def test_bag_values_read_the_shapes_bag_figures_may_answer(raw):
 
 def test_bag_values_say_which_keys_they_found():
     """A figure not found: a KeyError listing the keys there are."""
-    with pytest.raises(KeyError, match="no bytes per simulated second for 2000 s.*'size'"):
-        bench.bag_values({'bytes_per_sim_s': {200: 1.0}, 'size': 3}, (200.0, 2000.0))
+    with pytest.raises(KeyError, match="no bag_bytes_per_sim_s for '2000'.*'size'"):
+        bench.bag_values({'bag_bytes_per_sim_s': {'200': 1.0}, 'size': 3}, (200.0, 2000.0))
 
 
 def test_bags_and_memory_share_one_call_of_bag_figures(tmp_path, monkeypatch):
@@ -374,8 +369,8 @@ def test_bags_and_memory_share_one_call_of_bag_figures(tmp_path, monkeypatch):
 
     def bag_figures(durations=(200, 2000)):
         calls.append(tuple(durations))
-        return {'bytes_per_sim_s': {d: 1000.0 * (1 + d / 2000) for d in durations},
-                'peak_rss_mb': 123.0}
+        return {'bag_bytes_per_sim_s': {f'{d:g}': 1000.0 * (1 + d / 2000) for d in durations},
+                'peak_rss_longest_bytes': 123.0 * 2 ** 20}
 
     monkeypatch.setitem(sys.modules, 'auv_nacfb.bag.bench',
                         types.SimpleNamespace(bag_figures=bag_figures))
