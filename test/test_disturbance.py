@@ -7,6 +7,8 @@ and the lag-1 autocorrelation estimate has standard deviation sqrt((1 - a^2) / N
 """
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -116,3 +118,30 @@ def test_one_step_follows_the_exact_discretisation():
     a = np.exp(-dt / tc)
     np.testing.assert_allclose(process.step(d, noise),
                                a * d + k * np.sqrt((1 - a ** 2) / (2 * tc)) * noise, rtol=1e-14)
+
+
+@pytest.mark.parametrize('dt', [0.01, 0.3])
+def test_disturbance_sequence_is_the_lfilter_formulation_bit_for_bit(dt):
+    """GaussMarkov.sequence (plain floats now) = the scipy.signal.lfilter it replaced."""
+    lfilter = pytest.importorskip('scipy.signal').lfilter
+    process = GaussMarkov(DisturbanceParams((5.0, 4.0, 4.0, 5.0, 5.0),
+                                            (0.5, 1.0, 2.0, 5.0, 10.0)), dt)
+    n = 3000
+    noise = np.random.default_rng(5).standard_normal((n - 1, 5))
+    reference = np.zeros((n, 5))
+    for i in range(5):
+        reference[1:, i] = lfilter([process.b[i]], [1.0, -process.a[i]], noise[:, i])
+    assert process.sequence(np.random.default_rng(5), n).tobytes() == reference.tobytes()
+
+
+def test_a_run_does_not_import_scipy_signal():
+    """The first run of a fresh interpreter imports no filter library (~0.5 s once)."""
+    code = ('import sys\n'
+            'from auv_nacfb.config import resolve_config\n'
+            'from auv_nacfb.core.closed_loop import run\n'
+            'from auv_nacfb.core.scenario import Scenario\n'
+            "run(Scenario.from_config(resolve_config(overrides=['sim.duration=0.5'])))\n"
+            "print('scipy.signal' in sys.modules)\n")
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.strip() == 'False'

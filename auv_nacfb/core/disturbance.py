@@ -68,12 +68,22 @@ class GaussMarkov:
         return self.a * d + self.b * noise
 
     def sequence(self, rng: np.random.Generator, n_steps: int) -> np.ndarray:
-        """d[0..n_steps-1] in one go: the same numbers as stepping with one draw per step."""
+        """d[0..n_steps-1] in one go: the same numbers as stepping with one draw per step.
+
+        The recursion d[k+1] = a d[k] + b n[k] runs on plain floats, channel by channel:
+        the arithmetic of :meth:`step` bit for bit, and no filter library to import (the
+        ``scipy.signal.lfilter`` it replaces cost ~0.5 s of import in every first run).
+        """
         d = np.zeros((n_steps, len(self.a)))
         if not self.enabled or n_steps < 2:
             return d
-        from scipy.signal import lfilter  # lazy: scipy.signal costs ~0.5 s to import
         noise = rng.standard_normal((n_steps - 1, len(self.a)))
-        for i in range(len(self.a)):
-            d[1:, i] = lfilter([self.b[i]], [1.0, -self.a[i]], noise[:, i])
+        for i, (a, b) in enumerate(zip(self.a.tolist(), self.b.tolist(), strict=True)):
+            value = 0.0
+            channel = [value]
+            append = channel.append
+            for draw in noise[:, i].tolist():
+                value = a * value + b * draw
+                append(value)
+            d[:, i] = channel
         return d
