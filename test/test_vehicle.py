@@ -8,6 +8,7 @@ from test_frames import rot_y, rot_z
 
 from auv_nacfb.config import resolve_config
 from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.core.frames import body_to_world
 from auv_nacfb.core.integrate import rk4_step
 from auv_nacfb.core.vehicle import (
     PSI,
@@ -18,6 +19,8 @@ from auv_nacfb.core.vehicle import (
     Y,
     Z,
     derivatives,
+    plant_step,
+    rate_constants,
     saturate,
     unknown_dynamics,
 )
@@ -240,3 +243,71 @@ def test_from_config_reads_the_default_file(params):
     assert (params.m11, params.m22, params.m33, params.m55, params.m66) == (
         215.0, 265.0, 265.0, 80.0, 80.0)
     assert params.tau_max == (1000.0, 300.0, 300.0)
+
+
+# --- the plain-float kernel of the in-process loop -------------------------------------------
+
+def numpy_derivatives(t, x, tau, d, p: VehicleParams) -> np.ndarray:
+    """Return dx/dt as the replaced ``vehicle.derivatives`` wrote it (the reference)."""
+    _, _, _, theta, psi, u, v, w, q, r = x.tolist()
+    tau_u, tau_q, tau_r = tau.tolist()
+    d_u, d_v, d_w, d_q, d_r = d.tolist()
+    lin, quad, cub = p.damping_linear, p.damping_quadratic, p.damping_cubic
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    f = [lin[i] * k + quad[i] * abs(k) * k + cub[i] * k * k * k
+         for i, k in enumerate((u, v, w, q, r))]
+    x_dot, y_dot, z_dot = body_to_world(ct, st, cp, sp, u, v, w)
+    return np.array((
+        x_dot, y_dot, z_dot, q, r / ct,
+        (p.m22 * v * r - p.m33 * w * q + tau_u - d_u) / p.m11 - f[0],
+        (-p.m11 * u * r - d_v) / p.m22 - f[1],
+        (p.m11 * u * q - d_w) / p.m33 - f[2],
+        ((p.m33 - p.m11) * u * w - p.restoring_moment * st + tau_q - d_q) / p.m55 - f[3],
+        ((p.m11 - p.m22) * u * v + tau_r - d_r) / p.m66 - f[4],
+    ))
+
+
+def random_inputs(rng: np.random.Generator):
+    """Draw a state (|theta| < 1.2 rad), a wrench within the limits and a disturbance."""
+    x = np.concatenate((rng.uniform(-50.0, 50.0, 3), [rng.uniform(-1.2, 1.2)],
+                        [rng.uniform(-math.pi, math.pi)], rng.uniform(-2.0, 2.0, 5)))
+    return x, rng.uniform((-1000.0, -300.0, -300.0), (1000.0, 300.0, 300.0)), \
+        rng.normal(scale=3.0, size=5)
+
+
+def test_derivatives_are_the_numpy_formulation_bit_for_bit(params):
+    """vehicle.derivatives (now on vehicle.rates) returns the old function's floats."""
+    rng = np.random.default_rng(7)
+    for _ in range(500):
+        x, tau, d = random_inputs(rng)
+        assert derivatives(0.0, x, tau, d, params).tobytes() == \
+            numpy_derivatives(0.0, x, tau, d, params).tobytes()
+
+
+@pytest.mark.parametrize('dt', [0.01, 0.05, 0.2])
+def test_plant_step_is_rk4_step_of_the_numpy_derivatives_bit_for_bit(params, dt):
+    """plant_step (the loop's plant) = rk4_step(old derivatives) (what plant_sim computes)."""
+    rng = np.random.default_rng(11)
+    constants = rate_constants(params)
+    for _ in range(300):
+        x, tau, d = random_inputs(rng)
+        reference = rk4_step(numpy_derivatives, 0.0, x, dt, tau, d, params)
+        got = plant_step(x.tolist(), tau.tolist(), d.tolist(), constants, dt)
+        assert isinstance(got, list) and len(got) == 10
+        assert np.array(got).tobytes() == reference.tobytes()
+
+
+def test_plant_step_changes_with_every_input(params):
+    """A kernel that ignored tau, d or a state component would pass a zero-input check."""
+    x, tau, d = random_inputs(np.random.default_rng(3))
+    constants = rate_constants(params)
+    base = plant_step(x.tolist(), tau.tolist(), d.tolist(), constants, 0.1)
+    for vector, index in [(x, i) for i in range(3, 10)] + [(tau, i) for i in range(3)] + \
+            [(d, i) for i in range(5)]:
+        bumped = vector.copy()
+        bumped[index] += 0.5
+        args = [a.tolist() for a in ((bumped if vector is x else x),
+                                     (bumped if vector is tau else tau),
+                                     (bumped if vector is d else d))]
+        assert plant_step(*args, constants, 0.1) != base

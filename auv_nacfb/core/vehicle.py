@@ -13,7 +13,7 @@ exactly the paper's model structure (the design brief, section 6).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -118,6 +118,45 @@ def saturate(tau: np.ndarray, params: VehicleParams) -> np.ndarray:
     return np.clip(tau, -limit, limit)
 
 
+def rate_constants(params: VehicleParams) -> tuple[float, ...]:
+    """Return the coefficients of eqs (4) and (48) as one flat tuple, for :func:`rates`.
+
+    Order: delta_1, delta_2, delta_3 of eq (48) for u, v, w, q, r (15 values), then m11,
+    m22, m33, m55, m66, rho g Nabla GM_L, m33 - m11 and m11 - m22.
+    """
+    p = params
+    return (*p.damping_linear, *p.damping_quadratic, *p.damping_cubic, p.m11, p.m22, p.m33,
+            p.m55, p.m66, p.restoring_moment, p.m33 - p.m11, p.m11 - p.m22)
+
+
+def rates(c: tuple[float, ...], theta: float, psi: float, u: float, v: float, w: float,
+          q: float, r: float, tau_u: float, tau_q: float, tau_r: float, d_u: float, d_v: float,
+          d_w: float, d_q: float, d_r: float) -> tuple[float, ...]:
+    """Return dx/dt of eqs (3) and (4), f_k from eq (48), in plain floats (the hot path).
+
+    ``c`` is :func:`rate_constants` of the vehicle; the positions do not enter. The one
+    formulation of the model: :func:`derivatives` and :func:`plant_step` both evaluate it.
+    """
+    (l_u, l_v, l_w, l_q, l_r, q_u, q_v, q_w, q_q, q_r, c_u, c_v, c_w, c_q, c_r,
+     m11, m22, m33, m55, m66, restoring, m33_m11, m11_m22) = c
+    ct, st = math.cos(theta), math.sin(theta)
+    x_dot, y_dot, z_dot = body_to_world(ct, st, math.cos(psi), math.sin(psi), u, v, w)
+    return (
+        # eq (3): kinematics, (x, y, z) = Rz(psi) Ry(theta) (u, v, w)
+        x_dot, y_dot, z_dot,
+        q,
+        r / ct,
+        # eq (4): dynamics, f_k = d1 k + d2 |k| k + d3 k^3 of eq (48) inline
+        (m22 * v * r - m33 * w * q + tau_u - d_u) / m11
+        - (l_u * u + q_u * abs(u) * u + c_u * u * u * u),
+        (-m11 * u * r - d_v) / m22 - (l_v * v + q_v * abs(v) * v + c_v * v * v * v),
+        (m11 * u * q - d_w) / m33 - (l_w * w + q_w * abs(w) * w + c_w * w * w * w),
+        (m33_m11 * u * w - restoring * st + tau_q - d_q) / m55
+        - (l_q * q + q_q * abs(q) * q + c_q * q * q * q),
+        (m11_m22 * u * v + tau_r - d_r) / m66 - (l_r * r + q_r * abs(r) * r + c_r * r * r * r),
+    )
+
+
 def derivatives(t: float, x: np.ndarray, tau: np.ndarray, d: np.ndarray,
                 params: VehicleParams) -> np.ndarray:
     """Time derivative of the state, eqs (3) and (4) with f_k from eq (48).
@@ -137,33 +176,43 @@ def derivatives(t: float, x: np.ndarray, tau: np.ndarray, d: np.ndarray,
     Returns
     -------
     (10,) array
-        dx/dt. ``psi_dot = r / cos(theta)`` is singular at |theta| = pi/2; the closed loop
-        stops a run before that (``sim.max_abs_pitch``).
+        dx/dt (:func:`rates`). ``psi_dot = r / cos(theta)`` is singular at |theta| = pi/2;
+        the closed loop stops a run before that (``sim.max_abs_pitch``).
     """
     _, _, _, theta, psi, u, v, w, q, r = x.tolist()
     tau_u, tau_q, tau_r = tau.tolist()
     d_u, d_v, d_w, d_q, d_r = d.tolist()
-    p = params
-    lin, quad, cub = p.damping_linear, p.damping_quadratic, p.damping_cubic
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    # eq (48) inline (hot path): f_k = d1 k + d2 |k| k + d3 k^3
-    f_u = lin[0] * u + quad[0] * abs(u) * u + cub[0] * u * u * u
-    f_v = lin[1] * v + quad[1] * abs(v) * v + cub[1] * v * v * v
-    f_w = lin[2] * w + quad[2] * abs(w) * w + cub[2] * w * w * w
-    f_q = lin[3] * q + quad[3] * abs(q) * q + cub[3] * q * q * q
-    f_r = lin[4] * r + quad[4] * abs(r) * r + cub[4] * r * r * r
-    x_dot, y_dot, z_dot = body_to_world(ct, st, cp, sp, u, v, w)
-    return np.array((
-        # eq (3): kinematics, (x, y, z) = Rz(psi) Ry(theta) (u, v, w)
-        x_dot, y_dot, z_dot,
-        q,
-        r / ct,
-        # eq (4): dynamics
-        (p.m22 * v * r - p.m33 * w * q + tau_u - d_u) / p.m11 - f_u,
-        (-p.m11 * u * r - d_v) / p.m22 - f_v,
-        (p.m11 * u * q - d_w) / p.m33 - f_w,
-        ((p.m33 - p.m11) * u * w - p.restoring_moment * st + tau_q - d_q) / p.m55 - f_q,
-        ((p.m11 - p.m22) * u * v + tau_r - d_r) / p.m66 - f_r,
-    ))
+    return np.array(rates(rate_constants(params), theta, psi, u, v, w, q, r, tau_u, tau_q,
+                          tau_r, d_u, d_v, d_w, d_q, d_r))
 
+
+def plant_step(x: Sequence[float], tau: Sequence[float], d: Sequence[float],
+               constants: tuple[float, ...], dt: float) -> list[float]:
+    """One RK4 step of eqs (3)-(4) over ``dt`` s with ``tau`` and ``d`` held, in plain floats.
+
+    The same arithmetic as ``integrate.rk4_step(derivatives, t, x, dt, tau, d, params)``,
+    bit for bit (``constants = rate_constants(params)``), without numpy: the in-process
+    loop's plant. The intermediate stages carry only theta..r, the states the rates depend
+    on. Returns a new list of 10 floats.
+    """
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    tu, tq, tr = tau
+    du, dv, dw, dq, dr = d
+    x0, x1, x2, th, ps, u, v, w, q, r = x
+    a0, a1, a2, a3, a4, a5, a6, a7, a8, a9 = rates(
+        constants, th, ps, u, v, w, q, r, tu, tq, tr, du, dv, dw, dq, dr)
+    b0, b1, b2, b3, b4, b5, b6, b7, b8, b9 = rates(
+        constants, th + half * a3, ps + half * a4, u + half * a5, v + half * a6,
+        w + half * a7, q + half * a8, r + half * a9, tu, tq, tr, du, dv, dw, dq, dr)
+    c0, c1, c2, c3, c4, c5, c6, c7, c8, c9 = rates(
+        constants, th + half * b3, ps + half * b4, u + half * b5, v + half * b6,
+        w + half * b7, q + half * b8, r + half * b9, tu, tq, tr, du, dv, dw, dq, dr)
+    e0, e1, e2, e3, e4, e5, e6, e7, e8, e9 = rates(
+        constants, th + dt * c3, ps + dt * c4, u + dt * c5, v + dt * c6, w + dt * c7,
+        q + dt * c8, r + dt * c9, tu, tq, tr, du, dv, dw, dq, dr)
+    return [x0 + sixth * (a0 + 2.0 * (b0 + c0) + e0), x1 + sixth * (a1 + 2.0 * (b1 + c1) + e1),
+            x2 + sixth * (a2 + 2.0 * (b2 + c2) + e2), th + sixth * (a3 + 2.0 * (b3 + c3) + e3),
+            ps + sixth * (a4 + 2.0 * (b4 + c4) + e4), u + sixth * (a5 + 2.0 * (b5 + c5) + e5),
+            v + sixth * (a6 + 2.0 * (b6 + c6) + e6), w + sixth * (a7 + 2.0 * (b7 + c7) + e7),
+            q + sixth * (a8 + 2.0 * (b8 + c8) + e8), r + sixth * (a9 + 2.0 * (b9 + c9) + e9)]
