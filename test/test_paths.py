@@ -341,3 +341,14 @@ def test_ints_are_accepted_where_floats_are_expected():
     config = path.to_config()['helix']
     assert all(type(value) is float for value in config['centre'])
     assert type(config['radius']) is float
+
+
+@pytest.mark.parametrize('section', [
+    {'type': 'spiral'}, {'type': 'helix'}, {'type': 'line',
+                                            'line': {'direction': [1.0, 2.0, -0.5]}},
+    {'type': 'waypoints'}])
+def test_tangent_is_the_first_derivative_bit_for_bit(section):
+    """Path.tangent (the virtual target law's four calls a step) = derivatives(s)[1]."""
+    path = make_path(section)
+    for s in np.linspace(-5.0, 300.0, 97).tolist():
+        assert path.tangent(s) == path.derivatives(s)[1]

@@ -69,7 +69,7 @@ def parameter_rate(path: Path, varpi: float, u_r: float) -> float:
     """D varpi/dt that moves P at speed u_r along the path (0 past its ends)."""
     if (varpi >= path.s_max and u_r > 0.0) or (varpi <= path.s_min and u_r < 0.0):
         return 0.0
-    _, (dx, dy, dz), _ = path.derivatives(varpi)
+    dx, dy, dz = path.tangent(varpi)
     return u_r / math.sqrt(dx * dx + dy * dy + dz * dz)
 
 
@@ -108,7 +108,11 @@ def path_errors(path: Path, varpi: float, x: Sequence[float], u_r: float) -> Pat
     rho2 = dx * dx + dy * dy
     rho = math.sqrt(rho2)
     speed2 = rho2 + dz * dz
-    rate = parameter_rate(path, varpi, u_r)
+    # parameter_rate(path, varpi, u_r) from the tangent already at hand (the same floats)
+    if (varpi >= path.s_max and u_r > 0.0) or (varpi <= path.s_min and u_r < 0.0):
+        rate = 0.0
+    else:
+        rate = u_r / math.sqrt(speed2)
     u_r_eff = rate * math.sqrt(speed2)
     # eq (5) and its time derivative through d varpi/dt
     theta_f = -math.atan2(dz, rho)

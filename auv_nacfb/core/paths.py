@@ -237,6 +237,14 @@ class Path(abc.ABC):
             Second derivative (m per unit s squared).
         """
 
+    def tangent(self, s: float) -> Vector3:
+        """Return ``dp/ds`` at ``s``: ``derivatives(s)[1]``, the same floats.
+
+        The virtual target law needs only the tangent (four times a step); the analytic
+        paths override this with the tangent's own expressions.
+        """
+        return self.derivatives(s)[1]
+
     @abc.abstractmethod
     def sample(self, s: np.ndarray) -> np.ndarray:
         """Return the points ``p(s)`` for an array of parameters, shape (N, 3) (m)."""
@@ -409,6 +417,12 @@ class SpiralPath(Path):
             (-rate2 * cos_a, -rate2 * sin_a, 0.0),
         )
 
+    def tangent(self, s: float) -> Vector3:
+        """Return ``dp/ds`` of eq (46) at ``s`` (the expressions of :meth:`derivatives`)."""
+        angle = self.angular_rate * s
+        rate = self._radius_rate
+        return (-rate * math.sin(angle), rate * math.cos(angle), self.depth_rate)
+
     def sample(self, s: np.ndarray) -> np.ndarray:
         """Return the points of eq (46) at the parameters ``s``, shape (N, 3) (m)."""
         s = np.atleast_1d(np.asarray(s, dtype=float))
@@ -506,6 +520,12 @@ class HelixPath(Path):
             (-rate2 * cos_a, -rate2 * sin_a, 0.0),
         )
 
+    def tangent(self, s: float) -> Vector3:
+        """Return ``dp/ds`` at arc length ``s`` (the expressions of :meth:`derivatives`)."""
+        angle = self.start_angle + self._angle_rate * s
+        rate = self._radius_rate
+        return (-rate * math.sin(angle), rate * math.cos(angle), self._depth_rate)
+
     def sample(self, s: np.ndarray) -> np.ndarray:
         """Return the helix points at the arc lengths ``s``, shape (N, 3) (m)."""
         s = np.atleast_1d(np.asarray(s, dtype=float))
@@ -571,6 +591,10 @@ class LinePath(Path):
         ux, uy, uz = self.unit
         x0, y0, z0 = self.start
         return ((x0 + s * ux, y0 + s * uy, z0 + s * uz), self.unit, self._zero)
+
+    def tangent(self, s: float) -> Vector3:
+        """Return ``dp/ds``: the unit direction, for any ``s``."""
+        return self.unit
 
     def sample(self, s: np.ndarray) -> np.ndarray:
         """Return the line points at the arc lengths ``s``, shape (N, 3) (m)."""
