@@ -170,3 +170,20 @@ def test_channels_are_independent_and_step_does_not_mutate_the_state():
         single = make_filter(spec.zeta[i], spec.omega_n[i], spec.lower[i], spec.upper[i],
                              spec.rate_limit[i])
         assert new[i] == single.step(state[i:i + 1], command[i:i + 1])[0]
+
+
+def test_unlimited_filter_fast_step_is_the_exact_linear_update():
+    """A filter without rate limits steps by Phi x + Gamma clip(x_c): the general formula."""
+    spec = FilterSpec(omega_n=np.array([20.0, 5.0]), zeta=np.array([0.95, 0.7]),
+                      lower=np.array([0.0, -0.5]), upper=np.array([2.0, 0.5]),
+                      rate_limit=np.full(2, math.inf))
+    flt = CommandFilter(spec, 0.01)
+    state = [[0.5, 0.1], [0.2, -0.3]]
+    for command in ([1.0, 0.1], [5.0, -3.0], [-1.0, math.nan]):
+        out = flt.step(state, command)
+        for i, ((x, xd), xc) in enumerate(zip(state, command, strict=True)):
+            target = min(max(xc, spec.lower[i]), spec.upper[i])
+            (p00, p01), (p10, p11) = flt._phi[i].tolist()
+            g0, g1 = flt._gamma[i].tolist()
+            expected = [p00 * x + p01 * xd + g0 * target, p10 * x + p11 * xd + g1 * target]
+            assert out[i] == expected or (math.isnan(target) and all(map(math.isnan, out[i])))

@@ -114,7 +114,38 @@ class CommandFilter:
         self._lower = spec.lower.astype(float).tolist()
         self._upper = spec.upper.astype(float).tolist()
         self._two_zw = (2.0 * spec.zeta * spec.omega_n).tolist()
-        self._other_dt: dict[float, tuple[list, list, list]] = {}
+        # per channel, everything a step reads, in one tuple (the hot path)
+        self._channels = self._channel_constants(self._phi_l, self._gamma_l, self._decay_l)
+        self._other_dt: dict[float, list[tuple[float, ...]]] = {}
+        # no channel rate-limited: the fixed step is the linear update alone
+        self._linear = (None if any(math.isfinite(limit) for limit in self._rate_l) else
+                        [(lower, upper, p00, p01, p10, p11, g0, g1)
+                         for lower, upper, _, _, _, p00, p01, p10, p11, g0, g1, _
+                         in self._channels])
+
+    def _channel_constants(self, phi_l: list, gamma_l: list, decay_l: list
+                           ) -> list[tuple[float, ...]]:
+        """Per channel (lower, upper, rate limit, rate gain, 2 zeta w_n, Phi, Gamma, decay)."""
+        return [(self._lower[i], self._upper[i], self._rate_l[i], self._rate_gain_l[i],
+                 self._two_zw[i], p00, p01, p10, p11, g0, g1, decay_l[i])
+                for i, (((p00, p01), (p10, p11)), (g0, g1)) in enumerate(
+                    zip(phi_l, gamma_l, strict=True))]
+
+    def _channels_for(self, dt: float) -> list[tuple[float, ...]]:
+        """Return the channel constants of a step of ``dt`` s other than the filter's own.
+
+        A realtime step of the measured elapsed time is discretised exactly too, cached
+        per value.
+        """
+        channels = self._other_dt.get(dt)
+        if channels is None:
+            if len(self._other_dt) >= _OTHER_DT_CACHE:
+                self._other_dt.clear()
+            phi, gamma = self._linear_coefficients(dt)
+            decay = np.exp(-2.0 * self.spec.zeta * self.spec.omega_n * dt)
+            channels = self._other_dt[dt] = self._channel_constants(
+                phi.tolist(), gamma.tolist(), decay.tolist())
+        return channels
 
     def _linear_coefficients(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Phi (n, 2, 2) and Gamma (n, 2) of the exact zero-order-hold step of ``dt`` s."""
@@ -130,23 +161,6 @@ class CommandFilter:
             gamma[i] = m[:2, 2]
         return phi, gamma
 
-    def _coefficients(self, dt: float | None) -> tuple[float, list, list, list]:
-        """(dt, Phi, Gamma, rate-limit decay) as lists for a step of ``dt`` (None: ``self.dt``).
-
-        The fixed step uses the coefficients computed once; another ``dt`` (a realtime step
-        of the measured elapsed time) is discretised exactly too, cached per value.
-        """
-        if dt is None or dt == self.dt:
-            return self.dt, self._phi_l, self._gamma_l, self._decay_l
-        cached = self._other_dt.get(dt)
-        if cached is None:
-            if len(self._other_dt) >= _OTHER_DT_CACHE:
-                self._other_dt.clear()
-            phi, gamma = self._linear_coefficients(dt)
-            decay = np.exp(-2.0 * self.spec.zeta * self.spec.omega_n * dt)
-            cached = self._other_dt[dt] = (phi.tolist(), gamma.tolist(), decay.tolist())
-        return (dt, *cached)
-
     def initial_state(self, value: np.ndarray) -> list[list[float]]:
         """Filter state at rest on ``value`` (clipped to the magnitude limits)."""
         state = np.zeros((len(self.spec.omega_n), 2))
@@ -157,16 +171,19 @@ class CommandFilter:
         """(x_cf, x_cf_dot, x_cf_ddot) at the start of the step for the held ``command``.
 
         ``state`` is [[x_cf, x_cf_dot], ...] and ``command`` [x_c, ...], Python lists: the
-        controllers' hot path works on plain floats (n is 2 or 3).
+        controllers' hot path works on plain floats (n is 2 or 3). x_cf and x_cf_dot are
+        the state itself; a caller that needs no x_cf_ddot reads the state directly.
         """
         value, rate, accel = [], [], []
-        for i, ((x, xd), xc) in enumerate(zip(state, command, strict=True)):
-            target = min(max(xc, self._lower[i]), self._upper[i])
-            rate_cmd = min(max(self._rate_gain_l[i] * (target - x), -self._rate_l[i]),
-                           self._rate_l[i])
+        for (x, xd), xc, (lower, upper, limit, rate_gain, two_zw, *_) in zip(
+                state, command, self._channels, strict=True):
+            target = min(max(xc, lower), upper)
+            rate_cmd = rate_gain * (target - x)
+            if limit != INF:   # clipping to +-inf changes no number, NaN included
+                rate_cmd = min(max(rate_cmd, -limit), limit)
             value.append(x)
             rate.append(xd)
-            accel.append(self._two_zw[i] * (rate_cmd - xd))
+            accel.append(two_zw * (rate_cmd - xd))
         return value, rate, accel
 
     def step(self, state: list, command: list, dt: float | None = None) -> list:
@@ -175,21 +192,30 @@ class CommandFilter:
         The step is the filter's ``dt`` (None, or the same value: bit for bit the fixed
         step) or another ``dt`` > 0 (s). A new list; ``state`` is not modified.
         """
-        dt, phi_l, gamma_l, decay_l = self._coefficients(dt)
+        if dt is None or dt == self.dt:
+            if self._linear is not None:
+                out = []
+                for (x, xd), xc, (lower, upper, p00, p01, p10, p11, g0, g1) in zip(
+                        state, command, self._linear, strict=True):
+                    clipped = lower if lower > xc else xc   # min(max(xc, lower), upper)
+                    target = upper if upper < clipped else clipped
+                    out.append([p00 * x + p01 * xd + g0 * target,
+                                p10 * x + p11 * xd + g1 * target])
+                return out
+            dt, channels = self.dt, self._channels
+        else:
+            channels = self._channels_for(dt)
         out = []
-        for i, ((x, xd), xc) in enumerate(zip(state, command, strict=True)):
-            target = min(max(xc, self._lower[i]), self._upper[i])
-            limit = self._rate_l[i]
-            desired = self._rate_gain_l[i] * (target - x)
-            if abs(desired) > limit:  # on the rate limit: exact solution of that mode
+        for (x, xd), xc, (lower, upper, limit, rate_gain, two_zw, p00, p01, p10, p11, g0, g1,
+                          decay) in zip(state, command, channels, strict=True):
+            target = min(max(xc, lower), upper)
+            # |desired| > inf never holds: an unlimited channel skips the test
+            if limit != INF and abs(desired := rate_gain * (target - x)) > limit:
+                # on the rate limit: exact solution of that mode
                 rate = math.copysign(limit, desired)
                 gap = xd - rate
-                decay = decay_l[i]
-                out.append([x + rate * dt + gap * (1.0 - decay) / self._two_zw[i],
-                            rate + gap * decay])
+                out.append([x + rate * dt + gap * (1.0 - decay) / two_zw, rate + gap * decay])
             else:  # linear filter: exact zero-order-hold discretisation
-                (p00, p01), (p10, p11) = phi_l[i]
-                g0, g1 = gamma_l[i]
                 out.append([p00 * x + p01 * xd + g0 * target, p10 * x + p11 * xd + g1 * target])
         return out
 
