@@ -8,6 +8,7 @@ centre stands for the vector mu_n (1, ..., 1) in the input space.
 from __future__ import annotations
 
 import math
+from operator import mul
 
 import numpy as np
 
@@ -68,15 +69,19 @@ class RBFBank:
                     and np.array_equal(net.widths, first.widths)):
                 raise ValueError('the networks of an RBFBank must share centres and widths')
         self.networks = tuple(networks)
+        shape = (len(networks), first.n_nodes)
         self._centres = first.centres[None, :]
         self._c2 = np.array([[net.n_inputs] for net in networks]) * first.centres[None, :] ** 2
-        self._inv_w2 = 1.0 / first.widths[None, :] ** 2
+        # -1 / lambda_n^2, one row per network: -(a) b = a (-b) exactly, and same-shape
+        # operands are cheaper for numpy than broadcast ones (the hot path)
+        self._neg_inv_w2 = np.broadcast_to(-(1.0 / first.widths[None, :] ** 2), shape).copy()
 
     def basis(self, inputs: tuple[tuple[float, ...], ...]) -> np.ndarray:
         """xi(x_i) of eq (1) for each network i, as the rows of an (n, k) array."""
-        sq = np.array([[math.fsum(v * v for v in x)] for x in inputs])
-        total = np.array([[math.fsum(x)] for x in inputs])
-        return np.exp(-(sq - 2.0 * total * self._centres + self._c2) * self._inv_w2)
+        fsum = math.fsum
+        sq = np.array([fsum(map(mul, x, x)) for x in inputs])[:, None]
+        twice = np.array([2.0 * fsum(x) for x in inputs])[:, None]
+        return np.exp((sq - twice * self._centres + self._c2) * self._neg_inv_w2)
 
 
 def adapt_weights(weights: np.ndarray, xi: np.ndarray, error: float, gain: float,
