@@ -44,8 +44,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import numpy as np
-
 from auv_nacfb.core import validate as cv
 from auv_nacfb.core.command_filter import COMMAND_LIMIT_PARAMETERS, CommandLimits
 from auv_nacfb.core.controllers.base import (
@@ -217,12 +215,13 @@ class BacksteppingController(Controller):
         """No dynamic state: nothing to seed from ``applied``, nothing that can wind up."""
         return BacksteppingState()
 
-    def step(self, z: BacksteppingState, state: Sequence[float], err: PathErrors,
-             dt: float | None = None, limits: Limits | None = None
-             ) -> tuple[BacksteppingState, np.ndarray, np.ndarray]:
+    def step_floats(self, z: BacksteppingState, state: Sequence[float], err: PathErrors,
+                    dt: float | None = None, limits: Limits | None = None
+                    ) -> tuple[BacksteppingState, list[float], list[float]]:
         """One control period: eq (14), eq (22) with (40), eqs (24)-(27) without NN/filters.
 
-        A static law: ``dt`` and ``limits`` change nothing (no state integrates).
+        A static law: ``dt`` and ``limits`` change nothing (no state integrates). Plain
+        floats throughout (:meth:`Controller.step_floats`).
         """
         p = self.params
         n = self.nominal
@@ -327,11 +326,11 @@ class BacksteppingController(Controller):
         # the nominal lumped dynamics, counterpart of NACFB's network estimate of zeta_k (29)
         est = (n.m11 * (f_u + u_c_dot) - coupling_u, n.m55 * (f_q + q_c_dot) - coupling_q,
                n.m66 * (f_r + r_c_dot) - coupling_r)
-        tau = np.array((est[0] + n.m11 * (u_dot_des - u_c_dot),
-                        est[1] + n.m55 * (q_dot_des - q_c_dot),
-                        est[2] + n.m66 * (r_dot_des - r_c_dot)))
-        telemetry = np.array((
+        tau = [est[0] + n.m11 * (u_dot_des - u_c_dot),
+               est[1] + n.m55 * (q_dot_des - q_c_dot),
+               est[2] + n.m66 * (r_dot_des - r_c_dot)]
+        telemetry = [
             u_c, theta_c, psi_c, q_c, r_c, u_c, theta_c, psi_c, q_c, r_c,
             u_c_dot, q_c_dot, r_c_dot, est[0], est[1], est[2],
-            theta_c_dot, psi_c_dot, theta_t, psi_t, theta_bs, psi_bs, k_qq, k_qr, k_rr))
+            theta_c_dot, psi_c_dot, theta_t, psi_t, theta_bs, psi_bs, k_qq, k_qr, k_rr]
         return z, tau, telemetry

@@ -6,6 +6,9 @@ explicit value owned by the caller (the in-process loop or the ROS node)::
     z = controller.initial_state(state, err)
     z, tau, telemetry = controller.step(z, state, err)      # once per control step dt
 
+``step_floats`` is the same law with ``tau`` and ``telemetry`` as lists of plain floats (the
+in-process loop's hot path); ``step`` returns those numbers as arrays.
+
 ``state`` is the measured vehicle state (10 floats) and ``err`` the guidance output of
 ``guidance.path_errors`` (a ``guidance.PathErrors``, read by field name). ``tau`` is the
 commanded [tau_u, tau_q, tau_r]: the control law, unsaturated (the actuator limits are
@@ -63,13 +66,25 @@ class Controller(abc.ABC):
         """
 
     @abc.abstractmethod
+    def step_floats(self, z: Any, state: Sequence[float], err: PathErrors,
+                    dt: float | None = None, limits: Limits | None = None
+                    ) -> tuple[Any, list[float], list[float]]:
+        """:meth:`step` in plain floats: (next state, tau (3 floats), telemetry (list)).
+
+        The one implementation of the law: :meth:`step` returns its numbers as arrays. The
+        in-process loop calls this directly (no array per step).
+        """
+
     def step(self, z: Any, state: Sequence[float], err: PathErrors, dt: float | None = None,
              limits: Limits | None = None) -> tuple[Any, np.ndarray, np.ndarray]:
         """(next state, commanded tau (3,), telemetry (len(telemetry_labels),)).
 
         ``dt``: the time (s) to integrate the controller's states over (None: its period);
         ``limits``: where the command will be applied (None: +-tau_max of the nominal model).
+        The numbers of :meth:`step_floats`, as arrays.
         """
+        z_next, tau, telemetry = self.step_floats(z, state, err, dt, limits)
+        return z_next, np.array(tau), np.array(telemetry)
 
 
 def winding(tau: Sequence[float], error: Sequence[float], lower: Sequence[float],

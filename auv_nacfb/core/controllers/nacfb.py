@@ -43,7 +43,7 @@ from auv_nacfb.core.controllers.base import (
     winding,
 )
 from auv_nacfb.core.guidance import PathErrors, wrap_angle
-from auv_nacfb.core.rbf import TANH_BOUND, RBFBank, RBFNetwork, adapt_bound, adapt_weights
+from auv_nacfb.core.rbf import TANH_BOUND, RBFBank, RBFNetwork
 from auv_nacfb.core.vehicle import VehicleParams
 
 _OWN_PARAMETERS = cv.declare(
@@ -115,14 +115,17 @@ class NacfbParams:
 
 @dataclass(frozen=True)
 class NacfbState:
-    """Dynamic state of the NACFB controller (all arrays are replaced, never mutated)."""
+    """Dynamic state of the NACFB controller: tuples of floats and the weight array.
+
+    Replaced at every step, never mutated.
+    """
 
     filter1: list            # [[value, rate]] x 3: u, theta, psi channels (never mutated)
     filter2: list            # [[value, rate]] x 2: q, r channels
-    alpha: np.ndarray        # (5,) alpha_s, alpha_e, alpha_h, alpha_theta, alpha_psi
-    integral: np.ndarray     # (3,) eps_u, eps_q, eps_r (integrals of u~, q~, r~)
-    weights: np.ndarray      # (3, k) W_u, W_q, W_r
-    eta: np.ndarray          # (3,) eta_u, eta_q, eta_r
+    alpha: tuple             # (5,) alpha_s, alpha_e, alpha_h, alpha_theta, alpha_psi
+    integral: tuple          # (3,) eps_u, eps_q, eps_r (integrals of u~, q~, r~)
+    weights: np.ndarray      # (3, k) W_u, W_q, W_r (replaced, never mutated)
+    eta: tuple               # (3,) eta_u, eta_q, eta_r
 
 
 class NacfbController(Controller):
@@ -148,8 +151,13 @@ class NacfbController(Controller):
         self._mass = (nominal.m11, nominal.m55, nominal.m66)
         self._tau_max = tuple(nominal.tau_max)
         self._limits = (tuple(-v for v in self._tau_max), self._tau_max)
-        self._lambda_w = np.array(params.lambda_w)[:, None]
-        self._delta = np.array(params.delta)[:, None]
+        # eqs (25)-(27): -m_k and the robust-bound law per channel u, q, r; the weight law's
+        # -lambda_w and delta per row of W (same-shape operands: cheaper numpy calls)
+        self._neg_mass = tuple(-m for m in self._mass)
+        self._bound_law = tuple(zip(params.lambda_eta, params.kappa, params.eta0, strict=True))
+        shape = (3, len(centres))
+        self._neg_lambda_w = np.broadcast_to(-np.array(params.lambda_w)[:, None], shape).copy()
+        self._delta = np.broadcast_to(np.array(params.delta)[:, None], shape).copy()
 
     def initial_state(self, state: Sequence[float], err: PathErrors,
                       applied: Sequence[float] | None = None) -> NacfbState:
@@ -166,22 +174,23 @@ class NacfbController(Controller):
         z = NacfbState(
             filter1=self.filter1.initial_state(np.array((state[5], err.theta_e, err.psi_e))),
             filter2=self.filter2.initial_state(np.array((state[8], state[9]))),
-            alpha=np.zeros(5), integral=np.zeros(3), weights=np.zeros((3, k)),
-            eta=np.array(p.eta0, dtype=float))
+            alpha=(0.0,) * 5, integral=(0.0,) * 3, weights=np.zeros((3, k)),
+            eta=tuple(float(v) for v in p.eta0))
         if applied is None:
             return z
-        _, tau, _ = self.step(z, state, err)
-        integral = [(tau[i] - float(applied[i])) / (self._mass[i] * p.chi_int[i])
-                    if p.chi_int[i] > 0.0 else 0.0 for i in range(3)]
-        return dataclasses.replace(z, integral=np.array(integral))
+        _, tau, _ = self.step_floats(z, state, err)
+        integral = tuple((tau[i] - float(applied[i])) / (self._mass[i] * p.chi_int[i])
+                         if p.chi_int[i] > 0.0 else 0.0 for i in range(3))
+        return dataclasses.replace(z, integral=integral)
 
-    def step(self, z: NacfbState, state: Sequence[float], err: PathErrors,
-             dt: float | None = None, limits: Limits | None = None
-             ) -> tuple[NacfbState, np.ndarray, np.ndarray]:
+    def step_floats(self, z: NacfbState, state: Sequence[float], err: PathErrors,
+                    dt: float | None = None, limits: Limits | None = None
+                    ) -> tuple[NacfbState, list[float], list[float]]:
         """One control period: eqs (14), (16), (22), (25)-(27), (31), (35), (40), (41).
 
         ``dt`` (s): the time the states are integrated over (None: the period); ``limits``:
         the interval the command is applied in (None: +-tau_max), for the anti-windup.
+        Plain floats throughout (:meth:`Controller.step_floats`).
         """
         p = self.params
         filter_dt = None if dt is None or dt == self.dt else dt
@@ -190,85 +199,98 @@ class NacfbController(Controller):
         s, e, h, theta_e, psi_e = err.s, err.e, err.h, err.theta_e, err.psi_e
         theta_f_dot, psi_f_dot, u_r = err.theta_f_dot, err.psi_f_dot, err.u_r
         cos_theta = math.cos(theta)
+        chi_theta, chi_psi = p.chi_theta, p.chi_psi
 
-        # --- position stage: eq (14) and the stage-1 command filter (16)
+        # --- position stage: eq (14) and the stage-1 command filter (16), whose outputs
+        # x_cf, x_cf_dot at the start of the step are its state
         sigma_2, sigma_3 = scheduled_gains(s, p.sigma[1], p.sigma[2], p.coupling_limit)
         u_c, theta_c, psi_c = position_virtual_controls(s, e, h, u_r, p.sigma[0], sigma_2,
                                                         sigma_3)
         cmd1 = [u_c, theta_c, psi_c]
-        (u_cf, theta_cf, psi_cf), (u_cf_dot, theta_cf_dot, psi_cf_dot), _ = (
-            self.filter1.outputs(z.filter1, cmd1))
+        (u_cf, u_cf_dot), (theta_cf, theta_cf_dot), (psi_cf, psi_cf_dot) = z.filter1
         theta_t = theta_e - theta_cf                       # th~
         psi_t = wrap_angle(psi_e - psi_cf)                 # ps~
-        b_theta, b_psi = coupling_vectors(theta_e, psi_e, theta_cf, psi_cf, u_r)
+        (bt_s, bt_e, bt_h), (bp_s, bp_e, bp_h) = coupling_vectors(theta_e, psi_e, theta_cf,
+                                                                  psi_cf, u_r)
 
-        a_s, a_e, a_h, a_theta, a_psi = z.alpha.tolist()
+        a_s, a_e, a_h, a_theta, a_psi = z.alpha
         v_s, v_e, v_h = s - a_s, e - a_e, h - a_h          # compensated position errors
         v_theta, v_psi = theta_t - a_theta, psi_t - a_psi  # eq (34)
 
         # --- attitude stage: eq (40) cross terms, eq (22) virtual rates, stage-2 filter
         g = lyapunov_weight(v_s, v_e, v_h, p.lyapunov_scale)   # 1 for the paper's V1
-        theta_bs = -g * (b_theta[0] * v_s + b_theta[1] * v_e + b_theta[2] * v_h)
-        psi_bs = -g * (b_psi[0] * v_s + b_psi[1] * v_e + b_psi[2] * v_h)
-        q_c = theta_f_dot + theta_cf_dot - p.chi_theta * theta_t - theta_bs
-        r_c = (psi_f_dot + psi_cf_dot - p.chi_psi * psi_t - psi_bs) * cos_theta
+        theta_bs = -g * (bt_s * v_s + bt_e * v_e + bt_h * v_h)
+        psi_bs = -g * (bp_s * v_s + bp_e * v_e + bp_h * v_h)
+        q_c = theta_f_dot + theta_cf_dot - chi_theta * theta_t - theta_bs
+        r_c = (psi_f_dot + psi_cf_dot - chi_psi * psi_t - psi_bs) * cos_theta
         cmd2 = [q_c, r_c]
-        (q_cf, r_cf), (q_cf_dot, r_cf_dot), _ = self.filter2.outputs(z.filter2, cmd2)
+        (q_cf, q_cf_dot), (r_cf, r_cf_dot) = z.filter2
 
         # --- velocity stage: eqs (25)-(27) with the robust terms (40)-(41)
-        err_vel = (u - u_cf, q - q_cf, r - r_cf)            # u~, q~, r~
-        robust = (g * v_s / p.p2[0], v_theta / p.p2[1], v_psi / (p.p2[2] * cos_theta))
+        e_u, e_q, e_r = u - u_cf, q - q_cf, r - r_cf       # u~, q~, r~
+        p21, p22, p23 = p.p2
         xi = self.networks.basis(((u, v, w, q, r, u_cf_dot), (u, w, q, theta, q_cf_dot),
                                   (u, v, r, r_cf_dot)))
-        estimate = (z.weights * xi).sum(axis=1).tolist()    # W_hat xi(x_k) ~ zeta_k, eq (29)
-        eta = z.eta.tolist()
-        integral = z.integral.tolist()
-        tau = [0.0, 0.0, 0.0]
-        for k in range(3):
-            ek = err_vel[k]
-            tau[k] = (-self._mass[k] * (p.chi_vel[k] * ek + p.chi_int[k] * integral[k]
-                                        + robust[k])
-                      + estimate[k] - eta[k] * math.tanh(TANH_BOUND * eta[k] * ek / p.mu[k]))
+        weights = z.weights
+        est_u, est_q, est_r = (weights * xi).sum(axis=1).tolist()   # W_hat xi ~ zeta_k, (29)
+        eta_u, eta_q, eta_r = z.eta
+        eps_u, eps_q, eps_r = z.integral
+        m_u, m_q, m_r = self._neg_mass
+        chi_u, chi_q, chi_r = p.chi_vel
+        chi_iu, chi_iq, chi_ir = p.chi_int
+        mu_u, mu_q, mu_r = p.mu
+        tau = [m_u * (chi_u * e_u + chi_iu * eps_u + g * v_s / p21) + est_u
+               - eta_u * math.tanh(TANH_BOUND * eta_u * e_u / mu_u),
+               m_q * (chi_q * e_q + chi_iq * eps_q + v_theta / p22) + est_q
+               - eta_q * math.tanh(TANH_BOUND * eta_q * e_q / mu_q),
+               m_r * (chi_r * e_r + chi_ir * eps_r + v_psi / (p23 * cos_theta)) + est_r
+               - eta_r * math.tanh(TANH_BOUND * eta_r * e_r / mu_r)]
         # --- anti-windup (D10): no error-driven integration against the applied limits
-        d_integral = list(err_vel)
-        adapt_error = list(err_vel)
+        adapt_error = [e_u, e_q, e_r]   # drives eps_k, W_k and eta_k
         if p.anti_windup:
             lower, upper = limits if limits is not None else self._limits
-            for k, wound in enumerate(winding(tau, err_vel, lower, upper)):
-                if wound:   # eps_k, W_k and eta_k would push tau_k further out: hold them
-                    d_integral[k] = 0.0
-                    adapt_error[k] = 0.0
-        err_col = np.array(adapt_error)[:, None]
-        d_weights = adapt_weights(z.weights, xi, err_col, self._lambda_w, self._delta)
-        d_eta = [adapt_bound(eta[k], adapt_error[k], p.lambda_eta[k], p.kappa[k], p.eta0[k])
-                 for k in range(3)]
+            if not (lower[0] <= tau[0] <= upper[0] and lower[1] <= tau[1] <= upper[1]
+                    and lower[2] <= tau[2] <= upper[2]):   # inside: nothing can wind
+                for k, wound in enumerate(winding(tau, adapt_error, lower, upper)):
+                    if wound:   # eps_k, W_k and eta_k would push tau_k further out: hold
+                        adapt_error[k] = 0.0
 
         # --- integrate the controller's own states over the period (inputs held)
+        # eqs (25)-(27): dW_k/dt = -lambda_w (k~ xi + delta W_k) (rbf.adapt_weights),
+        # d eta_k/dt = lambda_eta (|k~| - kappa (eta_k - eta_0)) (rbf.adapt_bound)
+        weights = weights + dt * (self._neg_lambda_w * (np.array(adapt_error)[:, None] * xi
+                                                        + self._delta * weights))
+        drive_u, drive_q, drive_r = adapt_error
+        (gain_u, kappa_u, eta0_u), (gain_q, kappa_q, eta0_q), (gain_r, kappa_r, eta0_r) = (
+            self._bound_law)
+        eta_next = (
+            max(eta_u + dt * (gain_u * (abs(drive_u) - kappa_u * (eta_u - eta0_u))), 0.0),
+            max(eta_q + dt * (gain_q * (abs(drive_q) - kappa_q * (eta_q - eta0_q))), 0.0),
+            max(eta_r + dt * (gain_r * (abs(drive_r) - kappa_r * (eta_r - eta0_r))), 0.0))
         # eq (31): position compensation, driven by the stage-1 filtering errors and the
         # attitude compensation; eq (35): attitude compensation, driven by stage-2 errors.
-        g_c = target_velocity_body(theta_c, psi_c, u_r)
-        g_cf = target_velocity_body(theta_cf, psi_cf, u_r)
+        gc_s, gc_e, gc_h = target_velocity_body(theta_c, psi_c, u_r)
+        gcf_s, gcf_e, gcf_h = target_velocity_body(theta_cf, psi_cf, u_r)
+        chi_s, chi_e, chi_h = p.chi_pos
         clipped_uc = u_cf - u_c
-        da_s = (r * a_e - q * a_h - p.chi_pos[0] * a_s + clipped_uc - (g_cf[0] - g_c[0])
-                - b_theta[0] * a_theta - b_psi[0] * a_psi)
-        da_e = (-r * a_s - p.chi_pos[1] * a_e - (g_cf[1] - g_c[1])
-                - b_theta[1] * a_theta - b_psi[1] * a_psi)
-        da_h = (q * a_s - p.chi_pos[2] * a_h - (g_cf[2] - g_c[2])
-                - b_theta[2] * a_theta - b_psi[2] * a_psi)
-        da_theta = (q_cf - q_c) - p.chi_theta * a_theta
-        da_psi = (r_cf - r_c) / cos_theta - p.chi_psi * a_psi
-        d_alpha = np.array((da_s, da_e, da_h, da_theta, da_psi))
+        da_s = (r * a_e - q * a_h - chi_s * a_s + clipped_uc - (gcf_s - gc_s)
+                - bt_s * a_theta - bp_s * a_psi)
+        da_e = (-r * a_s - chi_e * a_e - (gcf_e - gc_e) - bt_e * a_theta - bp_e * a_psi)
+        da_h = (q * a_s - chi_h * a_h - (gcf_h - gc_h) - bt_h * a_theta - bp_h * a_psi)
+        da_theta = (q_cf - q_c) - chi_theta * a_theta
+        da_psi = (r_cf - r_c) / cos_theta - chi_psi * a_psi
 
         z_next = NacfbState(
             filter1=self.filter1.step(z.filter1, cmd1, filter_dt),
             filter2=self.filter2.step(z.filter2, cmd2, filter_dt),
-            alpha=z.alpha + dt * d_alpha,
-            integral=z.integral + dt * np.array(d_integral),
-            weights=z.weights + dt * d_weights,
-            eta=np.maximum(z.eta + dt * np.array(d_eta), 0.0))
-        telemetry = np.array((
+            alpha=(a_s + dt * da_s, a_e + dt * da_e, a_h + dt * da_h,
+                   a_theta + dt * da_theta, a_psi + dt * da_psi),
+            integral=(eps_u + dt * drive_u, eps_q + dt * drive_q, eps_r + dt * drive_r),
+            weights=weights,
+            eta=eta_next)
+        telemetry = [
             u_c, theta_c, psi_c, q_c, r_c, u_cf, theta_cf, psi_cf, q_cf, r_cf,
-            u_cf_dot, q_cf_dot, r_cf_dot, estimate[0], estimate[1], estimate[2],
-            eta[0], eta[1], eta[2], a_s, a_e, a_h, a_theta, a_psi,
-            integral[0], integral[1], integral[2], theta_bs, psi_bs))
-        return z_next, np.array(tau), telemetry
+            u_cf_dot, q_cf_dot, r_cf_dot, est_u, est_q, est_r,
+            eta_u, eta_q, eta_r, a_s, a_e, a_h, a_theta, a_psi,
+            eps_u, eps_q, eps_r, theta_bs, psi_bs]
+        return z_next, tau, telemetry

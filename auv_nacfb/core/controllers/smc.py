@@ -180,6 +180,11 @@ class SmcController(Controller):
         self._tau_max = tuple(nominal.tau_max)
         self._limits = (tuple(-v for v in self._tau_max), self._tau_max)
         self._q_max, self._r_max = params.filter.rate_limits
+        n = nominal
+        # the products of constants the law starts its terms with (the same roundings)
+        self._reaching = tuple(m * k for m, k in zip((n.m11, n.m55, n.m66),
+                                                     params.reaching_gain, strict=True))
+        self._integral_gain_u = n.m11 * params.lambda_u
 
     def initial_state(self, state: Sequence[float], err: PathErrors,
                       applied: Sequence[float] | None = None) -> SmcState:
@@ -199,7 +204,8 @@ class SmcController(Controller):
         target = float(applied[0])
 
         def excess(integral: float) -> float:
-            _, tau, _ = self.step(dataclasses.replace(z, integral_u=integral), state, err)
+            _, tau, _ = self.step_floats(dataclasses.replace(z, integral_u=integral), state,
+                                         err)
             return float(tau[0]) - target
 
         low, high = -SEED_INTEGRAL_LIMIT, SEED_INTEGRAL_LIMIT
@@ -213,13 +219,14 @@ class SmcController(Controller):
                 high = mid
         return dataclasses.replace(z, integral_u=0.5 * (low + high))
 
-    def step(self, z: SmcState, state: Sequence[float], err: PathErrors,
-             dt: float | None = None, limits: Limits | None = None
-             ) -> tuple[SmcState, np.ndarray, np.ndarray]:
+    def step_floats(self, z: SmcState, state: Sequence[float], err: PathErrors,
+                    dt: float | None = None, limits: Limits | None = None
+                    ) -> tuple[SmcState, list[float], list[float]]:
         """One control period: eq (14), the command filter (16), surfaces, eq (4) nominal.
 
         ``dt`` (s): the time eps_u and the filter advance over (None: the period);
-        ``limits``: the interval the command is applied in (None: +-tau_max).
+        ``limits``: the interval the command is applied in (None: +-tau_max). Plain floats
+        throughout (:meth:`Controller.step_floats`).
         """
         p = self.params
         filter_dt = None if dt is None or dt == self.dt else dt
@@ -262,30 +269,31 @@ class SmcController(Controller):
         f_u = unknown_dynamics(u, 0, n)
         f_q = unknown_dynamics(q, 3, n)
         f_r = unknown_dynamics(r, 4, n)
-        coupling_u = n.m22 * v * r - n.m33 * w * q
-        coupling_q = (n.m33 - n.m11) * u * w - n.restoring_moment * sin_theta
-        coupling_r = (n.m11 - n.m22) * u * v
-        est = (n.m11 * (f_u + u_d_dot) - coupling_u,      # counterpart of NACFB's zeta_k, eq 29
-               n.m55 * (f_q + q_dot_eq) - coupling_q,
-               n.m66 * (f_r + r_dot_eq) - coupling_r)
-        tau_eq = (est[0] - n.m11 * p.lambda_u * u_t, est[1], est[2])
+        m11, m22, m33, m55, m66 = n.m11, n.m22, n.m33, n.m55, n.m66
+        coupling_u = m22 * v * r - m33 * w * q
+        coupling_q = (m33 - m11) * u * w - n.restoring_moment * sin_theta
+        coupling_r = (m11 - m22) * u * v
+        est = (m11 * (f_u + u_d_dot) - coupling_u,      # counterpart of NACFB's zeta_k, eq 29
+               m55 * (f_q + q_dot_eq) - coupling_q,
+               m66 * (f_r + r_dot_eq) - coupling_r)
 
         # --- switching gains from the model-error bound, reaching law, boundary layer
-        bound = model_error_bound(
-            p, (n.m11 * abs(f_u), n.m55 * abs(f_q), n.m66 * abs(f_r)),
-            (n.m11 * abs(u_dot_eq) + n.m22 * abs(v * r) + n.m33 * abs(w * q),
-             n.m55 * abs(q_dot_eq) + (n.m33 + n.m11) * abs(u * w),
-             n.m66 * abs(r_dot_eq) + (n.m11 + n.m22) * abs(u * v)),
+        bound_u, bound_q, bound_r = model_error_bound(
+            p, (m11 * abs(f_u), m55 * abs(f_q), m66 * abs(f_r)),
+            (m11 * abs(u_dot_eq) + m22 * abs(v * r) + m33 * abs(w * q),
+             m55 * abs(q_dot_eq) + (m33 + m11) * abs(u * w),
+             m66 * abs(r_dot_eq) + (m11 + m22) * abs(u * v)),
             n.restoring_moment * abs(sin_theta))
-        surfaces = (s_u, s_theta, s_psi)
-        mass = (n.m11, n.m55, n.m66)
-        tau = [0.0, 0.0, 0.0]
-        gains = [0.0, 0.0, 0.0]
-        switching = [0.0, 0.0, 0.0]
-        for k in range(3):
-            gains[k] = bound[k] + p.switching_margin[k]
-            switching[k] = -gains[k] * math.tanh(surfaces[k] / p.boundary_layer[k])
-            tau[k] = tau_eq[k] - mass[k] * p.reaching_gain[k] * surfaces[k] + switching[k]
+        margin_u, margin_q, margin_r = p.switching_margin
+        phi_u, phi_q, phi_r = p.boundary_layer
+        reach_u, reach_q, reach_r = self._reaching
+        gains = [bound_u + margin_u, bound_q + margin_q, bound_r + margin_r]
+        switching = [-gains[0] * math.tanh(s_u / phi_u), -gains[1] * math.tanh(s_theta / phi_q),
+                     -gains[2] * math.tanh(s_psi / phi_r)]
+        # tau_eq_u = est_u - m11 lambda_u u~; tau_q,eq and tau_r,eq are est_q and est_r
+        tau = [est[0] - self._integral_gain_u * u_t - reach_u * s_u + switching[0],
+               est[1] - reach_q * s_theta + switching[1],
+               est[2] - reach_r * s_psi + switching[2]]
 
         d_integral = u_t
         # conditional integration: no winding up while tau_u is beyond the interval it is
@@ -296,10 +304,10 @@ class SmcController(Controller):
                 d_integral = 0.0
         z_next = SmcState(filter1=self.filter1.step(z.filter1, cmd1, filter_dt),
                           integral_u=z.integral_u + dt * d_integral)
-        telemetry = np.array((
+        telemetry = [
             u_c, theta_c, psi_c, q_c, r_c, u_d, theta_cf, psi_cf, q_c, r_c,
             u_d_dot, q_dot_eq, r_dot_eq, est[0], est[1], est[2],
             s_u, s_theta, s_psi, gains[0], gains[1], gains[2],
             switching[0], switching[1], switching[2], z.integral_u,
-            theta_f + theta_cf, psi_f + psi_cf))
-        return z_next, np.array(tau), telemetry
+            theta_f + theta_cf, psi_f + psi_cf]
+        return z_next, tau, telemetry
