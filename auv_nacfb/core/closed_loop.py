@@ -8,6 +8,10 @@ Step k (t_k = k dt):
   2. controller: tau_k from (x_k, errors_k); its state advances to k+1  (eqs 14-41)
   3. plant: saturate tau_k; RK4 over [t_k, t_k+1) with tau_k, d_k held   (eqs 3-4, 48)
   4. disturbance d_k+1 (eq 47) and virtual target varpi_k+1
+
+The loop runs on plain floats: ``Controller.step_floats`` (the numbers ``step`` returns to
+the controller node as arrays) and ``vehicle.plant_step`` (``rk4_step(derivatives, ...)``,
+what the plant node integrates, bit for bit); docs/performance.md, "In-process loop".
 """
 
 from __future__ import annotations
@@ -19,10 +23,12 @@ import numpy as np
 
 from auv_nacfb.core.disturbance import GaussMarkov
 from auv_nacfb.core.guidance import advance_parameter, path_errors
-from auv_nacfb.core.integrate import rk4_step
 from auv_nacfb.core.runlog import RunLog
 from auv_nacfb.core.scenario import Scenario
-from auv_nacfb.core.vehicle import derivatives
+from auv_nacfb.core.vehicle import plant_step, rate_constants
+
+#: Steps whose log rows are collected before they are written to the log together.
+LOG_BLOCK = 512
 
 
 @dataclass(frozen=True)
@@ -48,7 +54,11 @@ def stop_reason(x: list[float], t: float, max_abs_pitch: float) -> str | None:
 
 
 def run(scenario: Scenario, controller_name: str | None = None) -> RunResult:
-    """Simulate the scenario in-process and return the preallocated, filled log."""
+    """Simulate the scenario in-process and return the preallocated, filled log.
+
+    Each step's values go into one row of a small block (one array write per step), which
+    is written to the log every :data:`LOG_BLOCK` steps (``RunLog.write_rows``).
+    """
     sim = scenario.sim
     controller = scenario.make_controller(controller_name)
     n = sim.n_steps
@@ -56,38 +66,42 @@ def run(scenario: Scenario, controller_name: str | None = None) -> RunResult:
     log = RunLog.allocate(n, controller.telemetry_labels)
     disturbance = GaussMarkov(scenario.disturbance, dt)
     d_seq = disturbance.sequence(np.random.default_rng(sim.seed), n)
-    vehicle = scenario.vehicle
-    tau_max = np.asarray(vehicle.tau_max)
+    constants = rate_constants(scenario.vehicle)
+    hi_u, hi_q, hi_r = (float(v) for v in scenario.vehicle.tau_max)
+    lo_u, lo_q, lo_r = -hi_u, -hi_q, -hi_r
     path = scenario.path
     u_r = scenario.guidance.reference_speed
+    max_abs_pitch = sim.max_abs_pitch
     varpi = scenario.initial_path_parameter()
-    x = np.array(sim.initial_state, dtype=float)
-    xl = x.tolist()
-    err = path_errors(path, varpi, xl, u_r)
-    z = controller.initial_state(xl, err)
+    x = [float(v) for v in sim.initial_state]
+    z = controller.initial_state(x, path_errors(path, varpi, x, u_r))
+    step = controller.step_floats
     status = 'ok'
-    t_arr, state, perr, tau_cmd, tau_app, tel = (log.t, log.state, log.path_error,
-                                                  log.tau_cmd, log.tau_applied, log.telemetry)
+    block = np.empty((min(n, LOG_BLOCK), log.row_width))
+    first = 0   # step of the block's row 0
     for k in range(n):
         t = k * dt
-        err = path_errors(path, varpi, xl, u_r)
-        z, tau, telemetry = controller.step(z, xl, err)
-        applied = np.minimum(np.maximum(tau, -tau_max), tau_max)
-        t_arr[k] = t
-        state[k] = x
-        perr[k] = err
-        tau_cmd[k] = tau
-        tau_app[k] = applied
-        tel[k] = telemetry
-        log.n = k + 1
+        err = path_errors(path, varpi, x, u_r)
+        z, tau, telemetry = step(z, x, err)
+        tau_u, tau_q, tau_r = tau
+        # vehicle.saturate, on floats
+        applied = [min(max(tau_u, lo_u), hi_u), min(max(tau_q, lo_q), hi_q),
+                   min(max(tau_r, lo_r), hi_r)]
+        d = d_seq[k].tolist()
+        block[k - first] = [t, *x, *err, *tau, *applied, *d, *telemetry]
+        if k - first == LOG_BLOCK - 1:
+            log.write_rows(first, block)
+            first = k + 1
         if k == n - 1:
             break
-        x = rk4_step(derivatives, t, x, dt, applied, d_seq[k], vehicle)
-        xl = x.tolist()
+        x = plant_step(x, applied, d, constants, dt)
         varpi = advance_parameter(path, varpi, u_r, dt)
-        reason = stop_reason(xl, t + dt, sim.max_abs_pitch)
-        if reason is not None:
-            status = reason
-            break
-    log.disturbance[:log.n] = d_seq[:log.n]
+        # stop_reason's verdict is None when the sum is finite (no NaN, no inf) and the
+        # pitch inside its limit; only otherwise ask it
+        if not (math.isfinite(sum(x)) and abs(x[3]) < max_abs_pitch):
+            reason = stop_reason(x, t + dt, max_abs_pitch)
+            if reason is not None:
+                status = reason
+                break
+    log.write_rows(first, block[:k + 1 - first])
     return RunResult(log.trimmed() if log.n < n else log, status)

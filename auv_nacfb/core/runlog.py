@@ -17,6 +17,9 @@ DISTURBANCE_UNITS = ('N', 'N', 'N', 'N m', 'N m')
 # Same order as msg_defs/contract.yaml topics.path_error.labels, without the leading 't'.
 PATH_ERROR_LABELS = PathErrors._fields
 PATH_ERROR_UNITS = ('m', 'm', 'm', 'rad', 'rad', 'rad', 'rad', 'rad/s', 'rad/s', 'm/s', '1')
+#: The fixed groups of a :meth:`RunLog.write_rows` row after its ``t``, in order; the
+#: controller's telemetry follows them.
+ROW_GROUPS = (STATE_LABELS, PATH_ERROR_LABELS, TAU_LABELS, TAU_LABELS, DISTURBANCE_LABELS)
 
 
 @dataclass
@@ -60,6 +63,29 @@ class RunLog:
                    disturbance=nan(n_steps, len(DISTURBANCE_LABELS)),
                    telemetry=nan(n_steps, len(telemetry_labels)),
                    telemetry_labels=tuple(telemetry_labels), metadata=dict(metadata or {}))
+
+    @property
+    def row_width(self) -> int:
+        """Number of values in one :meth:`write_rows` row (1 + 10 + 11 + 3 + 3 + 5 + M)."""
+        return self.telemetry.shape[1] + 1 + sum(len(labels) for labels in ROW_GROUPS)
+
+    def write_rows(self, start: int, rows: np.ndarray) -> None:
+        """Write a block of rows, each laid out flat as the groups of the log, from ``start``.
+
+        A row is ``[t, state (10), path_error (11), tau_cmd (3), tau_applied (3),
+        disturbance (5), telemetry (M)]``: the in-process loop fills one such row per step
+        into a small block (one array write) and hands the block over here. ``n`` becomes
+        ``start + len(rows)``.
+        """
+        stop = start + len(rows)
+        self.t[start:stop] = rows[:, 0]
+        column = 1
+        for array in (self.state, self.path_error, self.tau_cmd, self.tau_applied,
+                      self.disturbance, self.telemetry):
+            width = array.shape[1]
+            array[start:stop] = rows[:, column:column + width]
+            column += width
+        self.n = stop
 
     def trimmed(self) -> RunLog:
         """Return the log cut to the ``n`` rows actually written (a run that stopped early)."""
