@@ -300,7 +300,8 @@ class SmcController(Controller):
         # applied in and integrating would push it further (d tau_u / d eps_u < 0)
         if p.anti_windup:
             lower, upper = limits if limits is not None else self._limits
-            if winding(tau[:1], (u_t,), lower[:1], upper[:1])[0]:
+            if not lower[0] <= tau[0] <= upper[0] and \
+                    winding(tau[:1], (u_t,), lower[:1], upper[:1])[0]:   # inside: no winding
                 d_integral = 0.0
         z_next = SmcState(filter1=self.filter1.step(z.filter1, cmd1, filter_dt),
                           integral_u=z.integral_u + dt * d_integral)
