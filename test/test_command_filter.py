@@ -187,3 +187,21 @@ def test_unlimited_filter_fast_step_is_the_exact_linear_update():
             g0, g1 = flt._gamma[i].tolist()
             expected = [p00 * x + p01 * xd + g0 * target, p10 * x + p11 * xd + g1 * target]
             assert out[i] == expected or (math.isnan(target) and all(map(math.isnan, out[i])))
+
+
+def test_zero_order_hold_is_expm_of_the_augmented_matrix_and_cached():
+    """Phi, Gamma (kept per omega_n, zeta, dt) are expm([A B; 0 0] dt), bit for bit."""
+    from scipy.linalg import expm
+
+    from auv_nacfb.core.command_filter import zero_order_hold
+    wn, zeta, dt = 20.0, 0.95, 0.013
+    m = expm(np.array(((0.0, 1.0, 0.0), (-wn * wn, -2.0 * zeta * wn, wn * wn),
+                       (0.0, 0.0, 0.0))) * dt)
+    (phi0, phi1), gamma = zero_order_hold(wn, zeta, dt)
+    assert [list(phi0), list(phi1), list(gamma)] == [m[0, :2].tolist(), m[1, :2].tolist(),
+                                                     m[:2, 2].tolist()]
+    assert zero_order_hold(wn, zeta, dt) is zero_order_hold(wn, zeta, dt)
+    flt = CommandFilter(FilterSpec(omega_n=np.array([wn]), zeta=np.array([zeta]),
+                                   lower=np.array([-np.inf]), upper=np.array([np.inf]),
+                                   rate_limit=np.array([np.inf])), dt)
+    assert flt._phi[0].tolist() == [list(phi0), list(phi1)]
