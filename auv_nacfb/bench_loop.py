@@ -5,7 +5,9 @@
 No ROS: this module imports the core, numpy and the standard library only.
 
 * ``cpu_s`` / ``wall_s``: the best of ``repeat`` whole runs (``time.process_time`` /
-  ``time.perf_counter``), controller construction and the disturbance sequence included.
+  ``time.perf_counter``), controller construction and the disturbance sequence included;
+  ``thread_cpu_s`` (``time.thread_time``) leaves out other threads of the process (the
+  OpenBLAS workers that an ``expm`` wakes spin on another core for ~0.1 s).
 * ``stages_us``: one instrumented run of the same loop (:func:`instrumented_run`, the
   steps of ``closed_loop.run`` with a ``perf_counter`` between stages), per step, the cost
   of one clock read subtracted from every timed interval (``timer_us`` states it): plant
@@ -179,8 +181,8 @@ def measure_loop(scenario: Scenario,
     Returns
     -------
     dict
-        Per controller name: ``cpu_s``, ``wall_s`` (best of ``repeat`` runs, s),
-        ``us_per_step`` (``cpu_s`` per step, µs), ``stages_us`` (µs per step of
+        Per controller name: ``cpu_s``, ``wall_s``, ``thread_cpu_s`` (best of ``repeat``
+        runs, s), ``us_per_step`` (``cpu_s`` per step, µs), ``stages_us`` (µs per step of
         :data:`STAGES`), ``timer_us`` (the clock read subtracted per interval),
         ``instrumented_us`` (the stages' sum), ``first_run_s`` and ``import_s`` (a fresh
         interpreter's; None with ``first_run=False``) and ``steps``.
@@ -188,18 +190,20 @@ def measure_loop(scenario: Scenario,
     steps = scenario.sim.n_steps
     results = {}
     for name in controllers:
-        cpu = wall = math.inf
+        cpu = wall = thread = math.inf
         for _ in range(max(repeat, 1)):
-            c0, w0 = time.process_time(), time.perf_counter()
+            c0, t0, w0 = time.process_time(), time.thread_time(), time.perf_counter()
             run(scenario, name)
             cpu = min(cpu, time.process_time() - c0)
+            thread = min(thread, time.thread_time() - t0)
             wall = min(wall, time.perf_counter() - w0)
         stages, timer = stage_split(scenario, name)
         imported = total = None
         if first_run:
             imported, total = first_run_seconds(scenario, name)
         results[name] = {
-            'cpu_s': cpu, 'wall_s': wall, 'us_per_step': 1e6 * cpu / steps,
+            'cpu_s': cpu, 'wall_s': wall, 'thread_cpu_s': thread,
+            'us_per_step': 1e6 * cpu / steps,
             'stages_us': stages, 'timer_us': timer,
             'instrumented_us': sum(stages.values()), 'first_run_s': total,
             'import_s': imported, 'steps': steps}

@@ -31,8 +31,10 @@ def test_figures_have_the_documented_keys_and_units(figures, scenario):
     """Per controller: seconds, us per step, the five stages, the first run."""
     assert set(figures) == {'nacfb', 'smc'}
     for values in figures.values():
-        assert set(values) == {'cpu_s', 'wall_s', 'us_per_step', 'stages_us', 'timer_us',
-                               'instrumented_us', 'first_run_s', 'import_s', 'steps'}
+        assert set(values) == {'cpu_s', 'wall_s', 'thread_cpu_s', 'us_per_step', 'stages_us',
+                               'timer_us', 'instrumented_us', 'first_run_s', 'import_s',
+                               'steps'}
+        assert 0.0 < values['thread_cpu_s'] <= values['cpu_s'] + 0.01
         assert tuple(values['stages_us']) == STAGES
         assert values['steps'] == scenario.sim.n_steps == 601
         assert values['cpu_s'] > 0.0 and values['wall_s'] > 0.0
