@@ -34,7 +34,8 @@ ROOMS = (
     ('bag', ('auv_nacfb.bag', 'auv_nacfb.plots')),
     ('ros', ('auv_nacfb.ros', 'auv_nacfb.launch')),
     ('orchestrators', ('auv_nacfb.experiment', 'auv_nacfb.sweep', 'auv_nacfb.bench',
-                       'auv_nacfb.bench_realtime', 'auv_nacfb.bench_pingpong',
+                       'auv_nacfb.bench_loop', 'auv_nacfb.bench_realtime',
+                       'auv_nacfb.bench_pingpong',
                        'auv_nacfb.cli')),
 )
 
