@@ -170,3 +170,38 @@ def test_channels_are_independent_and_step_does_not_mutate_the_state():
         single = make_filter(spec.zeta[i], spec.omega_n[i], spec.lower[i], spec.upper[i],
                              spec.rate_limit[i])
         assert new[i] == single.step(state[i:i + 1], command[i:i + 1])[0]
+
+
+def test_unlimited_filter_fast_step_is_the_exact_linear_update():
+    """A filter without rate limits steps by Phi x + Gamma clip(x_c): the general formula."""
+    spec = FilterSpec(omega_n=np.array([20.0, 5.0]), zeta=np.array([0.95, 0.7]),
+                      lower=np.array([0.0, -0.5]), upper=np.array([2.0, 0.5]),
+                      rate_limit=np.full(2, math.inf))
+    flt = CommandFilter(spec, 0.01)
+    state = [[0.5, 0.1], [0.2, -0.3]]
+    for command in ([1.0, 0.1], [5.0, -3.0], [-1.0, math.nan]):
+        out = flt.step(state, command)
+        for i, ((x, xd), xc) in enumerate(zip(state, command, strict=True)):
+            target = min(max(xc, spec.lower[i]), spec.upper[i])
+            (p00, p01), (p10, p11) = flt._phi[i].tolist()
+            g0, g1 = flt._gamma[i].tolist()
+            expected = [p00 * x + p01 * xd + g0 * target, p10 * x + p11 * xd + g1 * target]
+            assert out[i] == expected or (math.isnan(target) and all(map(math.isnan, out[i])))
+
+
+def test_zero_order_hold_is_expm_of_the_augmented_matrix_and_cached():
+    """Phi, Gamma (kept per omega_n, zeta, dt) are expm([A B; 0 0] dt), bit for bit."""
+    from scipy.linalg import expm
+
+    from auv_nacfb.core.command_filter import zero_order_hold
+    wn, zeta, dt = 20.0, 0.95, 0.013
+    m = expm(np.array(((0.0, 1.0, 0.0), (-wn * wn, -2.0 * zeta * wn, wn * wn),
+                       (0.0, 0.0, 0.0))) * dt)
+    (phi0, phi1), gamma = zero_order_hold(wn, zeta, dt)
+    assert [list(phi0), list(phi1), list(gamma)] == [m[0, :2].tolist(), m[1, :2].tolist(),
+                                                     m[:2, 2].tolist()]
+    assert zero_order_hold(wn, zeta, dt) is zero_order_hold(wn, zeta, dt)
+    flt = CommandFilter(FilterSpec(omega_n=np.array([wn]), zeta=np.array([zeta]),
+                                   lower=np.array([-np.inf]), upper=np.array([np.inf]),
+                                   rate_limit=np.array([np.inf])), dt)
+    assert flt._phi[0].tolist() == [list(phi0), list(phi1)]
