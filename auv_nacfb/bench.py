@@ -21,9 +21,7 @@ tests: machines are noisy.
 
 The measurements of the in-process loop, the bags and the graph arrangements come from
 ``auv_nacfb.bench_loop.measure_loop``, ``auv_nacfb.bag.bench.bag_figures`` and
-``auv_nacfb.experiment.graph_demo``; while the first two are absent this module measures
-whole runs instead (:func:`whole_run_loop`, :func:`sim_subprocess_figures`), and says so
-in the output and in the file (``source``).
+``auv_nacfb.experiment.graph_demo``; this module runs them, prints, compares and files.
 """
 
 from __future__ import annotations
@@ -32,7 +30,6 @@ import argparse
 import contextlib
 import datetime
 import fnmatch
-import inspect
 import json
 import math
 import os
@@ -42,7 +39,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -70,7 +67,7 @@ class Settings:
     chain_steps: int            # timed steps of one floor chain run
     chain_warmup: int
     floor_runs: int             # floor chain runs around the graph runs (median reported)
-    graph_duration: float | None   # passed to graph_demo if it takes a duration
+    graph_duration: float | None   # graph_demo's duration (None: the scenario's)
     realtime_s: float           # wall s of the realtime graph
     bag_durations: tuple[float, float]
 
@@ -142,39 +139,11 @@ def _scenario(duration: float | None = None):
     return Scenario.from_config(resolve_config(overrides=overrides))
 
 
-def whole_run_loop(scenario, controllers: Sequence[str] = CONTROLLERS,
-                   repeat: int = 3) -> dict[str, dict[str, Any]]:
-    """Time whole in-process runs (the stand-in for ``bench_loop.measure_loop``): no stages.
-
-    ``first_run_s`` is the first run's wall time in this process (imports and caches
-    included); ``cpu_s`` and ``wall_s`` the best of ``repeat`` further runs.
-    """
-    from auv_nacfb.core.closed_loop import run
-    result = {}
-    n = scenario.sim.n_steps
-    for name in controllers:
-        t0 = time.perf_counter()
-        run(scenario, name)
-        first = time.perf_counter() - t0
-        cpu = wall = math.inf
-        for _ in range(repeat):
-            c0, w0 = time.process_time(), time.perf_counter()
-            run(scenario, name)
-            cpu = min(cpu, time.process_time() - c0)
-            wall = min(wall, time.perf_counter() - w0)
-        result[name] = {'cpu_s': cpu, 'wall_s': wall, 'us_per_step': 1e6 * cpu / n,
-                        'stages_us': {}, 'first_run_s': first}
-    return result
-
-
 def measure_inprocess(config: Settings, out: TextIO) -> Section:
     """Section ``inprocess``: per controller us/step, CPU s, stages, first run."""
     scenario = _scenario(config.inprocess_duration)
-    try:
-        from auv_nacfb.bench_loop import measure_loop
-        source = 'auv_nacfb.bench_loop.measure_loop'
-    except ImportError:
-        measure_loop, source = whole_run_loop, 'whole runs timed (no bench_loop: no stages)'
+    from auv_nacfb.bench_loop import measure_loop
+    source = 'auv_nacfb.bench_loop.measure_loop'
     raw = measure_loop(scenario, controllers=CONTROLLERS, repeat=config.repeat)
     sim = scenario.sim
     print(f'(a) in-process loop: {sim.duration:g} s scenario ({sim.n_steps} steps), best of '
@@ -284,40 +253,14 @@ def environment(**values: str) -> Iterator[None]:
                 os.environ[name] = value
 
 
-def graph_demo_call(graph_demo: Callable, arrangement: str,
-                    duration: float | None) -> dict[str, Any] | str:
-    """Return the keyword arguments for ``graph_demo`` in ``arrangement``, or why it cannot.
-
-    The arrangement and the duration are passed only if ``graph_demo`` takes them; without
-    an ``arrangement`` argument it runs separate processes only.
-    """
-    parameters = inspect.signature(graph_demo).parameters
-    kwargs: dict[str, Any] = {}
-    if 'arrangement' in parameters:
-        kwargs['arrangement'] = arrangement
-    elif arrangement != 'separate':
-        return 'graph_demo has no arrangement argument (separate processes only)'
-    if duration is not None:
-        if 'duration' not in parameters:
-            return 'graph_demo has no duration argument (--quick runs no full scenario)'
-        kwargs['duration'] = duration
-    return kwargs
-
-
-def graph_figures(summary, n_steps: int) -> dict[str, Any]:
-    """Steps/s, equivalence and status of one graph_demo RunSummary."""
-    metrics = summary.metrics
-    graph = metrics.get('graph') or {}
-    steps_per_s, source = graph.get('steps_per_s'), "plant's steady-state rate"
-    if steps_per_s is None:
-        wall = (metrics.get('wall_time_s') or {}).get('graph')
-        steps_per_s = n_steps / wall if wall else None
-        source = 'steps / launch wall time (start-up and shutdown included)'
-    equivalence = metrics.get('equivalence') or {}
-    return {'steps_per_s': steps_per_s, 'steps_per_s_source': source,
-            'arrangement': graph.get('arrangement'), 'status': summary.status,
-            'equivalence_m': equivalence.get('max_position_difference_m'),
-            'rows_compared': equivalence.get('rows_compared')}
+def graph_figures(summary) -> dict[str, Any]:
+    """Steps/s (plant_sim's, first step to last), equivalence and status of a graph_demo run."""
+    graph = summary.metrics['graph']
+    equivalence = summary.metrics['equivalence']
+    return {'steps_per_s': graph['steps_per_s'], 'steps_per_s_source': "plant's rate",
+            'arrangement': graph['arrangement'], 'status': summary.status,
+            'equivalence_m': equivalence['max_position_difference_m'],
+            'rows_compared': equivalence['rows_compared']}
 
 
 def measure_graph(config: Settings, work: Path, out: TextIO) -> Section:
@@ -345,19 +288,16 @@ def measure_graph(config: Settings, work: Path, out: TextIO) -> Section:
                           f'{r} {v:.0f}' for r, v in floor['cpu_us_per_step_by_role'].items())
                       + f'; resends {floor["resends"]})', file=out, flush=True)
                 continue
-            call = graph_demo_call(graph_demo, step, config.graph_duration)
-            if isinstance(call, str):
-                arrangements[step] = {'skipped': call}
-                continue
             log = work / 'graph' / f'graph_demo-{step}.log'
             try:
                 with log.open('w', encoding='utf-8') as stream, environment(**domain):
                     summary = graph_demo(work / 'graph' / step, 'nacfb', figures=False,
-                                         stream=stream, **call)
+                                         stream=stream, arrangement=step,
+                                         duration=config.graph_duration)
             except (RuntimeError, OSError) as exc:   # the graph failed: the floor still counts
                 arrangements[step] = {'failed': f'{exc} (log {log})'}
                 continue
-            arrangements[step] = graph_figures(summary, n_steps)
+            arrangements[step] = graph_figures(summary)
             arrangements[step]['log'] = str(log)
     rates = [f['steps_per_s'] for f in floors]
     floor_rate = statistics.median(rates) if rates else None

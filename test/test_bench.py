@@ -252,17 +252,6 @@ def test_inprocess_section_reports_every_controller_and_stage(monkeypatch):
     assert text.count('      12.0') == 3
 
 
-def test_inprocess_section_without_bench_loop_times_whole_runs(monkeypatch):
-    """Without bench_loop: whole runs of the (short) scenario, no stage figures, said so."""
-    monkeypatch.setitem(sys.modules, 'auv_nacfb.bench_loop', None)   # import fails
-    settings = bench.Settings(True, 1, 0.5, 10, 1, 1, None, 1.0, (1.0, 2.0))
-    section = bench.measure_inprocess(settings, io.StringIO())
-    assert section.raw['source'].startswith('whole runs timed')
-    assert section.raw['steps'] == 51
-    assert not [k for k in section.figures if '.stage_us.' in k]
-    assert section.figures['inprocess.nacfb.us_per_step']['value'] > 0
-
-
 def fake_summary(rate: float, arrangement: str, equivalence: float = 3.6e-14):
     """Return a RunSummary-like result of graph_demo."""
     return types.SimpleNamespace(status='ok', metrics={
@@ -283,7 +272,7 @@ def test_graph_section_measures_the_floor_around_each_arrangement(tmp_path, fake
                 'cpu_us_per_step_by_role': {'plant': 300.0}}
 
     def graph_demo(out, controller='nacfb', figures=True, stream=None, overwrite=True,
-                   live=False, arrangement='separate'):
+                   live=False, arrangement='separate', duration=None):
         order.append(arrangement)
         assert figures is False and stream is not None
         assert os.environ['ROS_DOMAIN_ID'] == '177'
@@ -306,35 +295,13 @@ def test_graph_section_measures_the_floor_around_each_arrangement(tmp_path, fake
     assert not section.errors
 
 
-def test_graph_section_without_arrangements_runs_separate_only(tmp_path, fake_domain,
-                                                                monkeypatch):
-    """Today's graph_demo (no arrangement): separate from its wall time, composed skipped."""
-    from auv_nacfb import experiment
-
-    def graph_demo(out, controller='nacfb', figures=True, stream=None, overwrite=True,
-                   live=False):
-        return types.SimpleNamespace(status='ok', metrics={
-            'equivalence': {'max_position_difference_m': 1e-14, 'rows_compared': 20001},
-            'wall_time_s': {'graph': 80.0}})
-
-    monkeypatch.setattr(bench, 'run_chain', lambda *a, **k: {
-        'steps_per_s': 1000.0, 'resends': 0, 'cpu_us_per_step_by_role': {}})
-    monkeypatch.setattr(experiment, 'graph_demo', graph_demo)
-    out = io.StringIO()
-    section = bench.measure_graph(bench.settings(), tmp_path, out)
-    assert section.figures['graph.separate.steps_per_s']['value'] == pytest.approx(20001 / 80)
-    assert 'graph.composed.steps_per_s' not in section.figures
-    assert 'launch wall time' in out.getvalue()
-    assert 'composed     skipped: graph_demo has no arrangement argument' in out.getvalue()
-
-
 def test_a_failed_arrangement_is_an_error_and_the_rest_is_kept(tmp_path, fake_domain,
                                                                 monkeypatch):
     """graph_demo raising for one arrangement: that one FAILED, the others measured."""
     from auv_nacfb import experiment
 
     def graph_demo(out, controller='nacfb', figures=True, stream=None, overwrite=True,
-                   live=False, arrangement='separate'):
+                   live=False, arrangement='separate', duration=None):
         if arrangement == 'composed':
             raise RuntimeError('the node graph did not finish cleanly')
         return fake_summary(300.0, arrangement)
