@@ -31,5 +31,16 @@
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
+    <!-- A reliable writer's heartbeat every 0.1 s instead of 3 s: readers acknowledge
+         within it, so plant_sim's wait for the last messages to be acknowledged at the end
+         of a run (wait_for_all_acked) takes tens of ms, not 2 s for /diagnostics. -->
+    <data_writer profile_name="auv_nacfb_writer" is_default_profile="true">
+      <times>
+        <heartbeat_period>
+          <sec>0</sec>
+          <nanosec>100000000</nanosec>
+        </heartbeat_period>
+      </times>
+    </data_writer>
   </profiles>
 </dds>
