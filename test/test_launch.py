@@ -570,3 +570,17 @@ def test_two_vehicles_launch_file_names_each_node_by_namespace(capsys):
     assert controller.ros_arguments()[:5] == ['--ros-args', '-r', '__node:=nacfb_controller',
                                               '-r', '__ns:=/vehicle1']
     assert ('value', 'sim.duration', '5.0') in controller.params
+
+
+@pytest.mark.parametrize('composed', ['false', 'true'])
+def test_live_counts_the_bridge_among_the_odometry_subscribers_the_plant_waits_for(composed):
+    """--live: plant_sim waits for 5 odometry subscriptions, so the recorder's is among them."""
+    from auv_nacfb.launch.command import with_bridge
+    description = with_bridge(parse_launch_file(DEMO, {'composed': composed}))
+    assert description.nodes[0].executable == 'foxglove_bridge'
+    waits = {node.executable: [p[2] for p in node.params
+                               if p[0] == 'value' and p[1] == 'sim.wait_for_odom_subscribers']
+             for node in description.nodes}
+    plant = 'plant_sim' if composed == 'false' else 'component_container'
+    assert waits.pop(plant) == ['5']
+    assert not any(waits.values())          # no other node was given the parameter

@@ -93,7 +93,26 @@ def with_bridge(description: LaunchDescription) -> LaunchDescription:
     bridge = NodeSpec(package=PACKAGE_NAME, executable=BRIDGE_EXECUTABLE,
                       name=BRIDGE_EXECUTABLE, namespace=namespace, params=params,
                       env=model.env)
-    return dataclasses.replace(description, nodes=(bridge, *description.nodes))
+    return dataclasses.replace(description, nodes=(bridge, *map(_counting_bridge,
+                                                                description.nodes)))
+
+
+#: plant_sim's start condition: this many subscriptions to each vehicle's odometry.
+ODOM_SUBSCRIBERS = 'sim.wait_for_odom_subscribers'
+
+
+def _counting_bridge(node: NodeSpec) -> NodeSpec:
+    """Count the bridge among the odometry subscriptions the plant waits for (+1).
+
+    The bridge subscribes to every vehicle's odometry; without this it could take the
+    place of the recorder, whose odometry subscription comes last (it waits for the other
+    writers first), and the run would start before the recorder hears odometry: the bag
+    lost the first half second of a composed 10 s run.
+    """
+    params = tuple(('value', ODOM_SUBSCRIBERS, str(int(item[2]) + 1))
+                   if item[0] == 'value' and item[1] == ODOM_SUBSCRIBERS else item
+                   for item in node.params)
+    return node if params == node.params else dataclasses.replace(node, params=params)
 
 
 def run(args: argparse.Namespace, exec_dirs: Sequence[str | Path] = (),
