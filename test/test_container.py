@@ -309,3 +309,50 @@ def test_graph_demo_reports_its_arrangement_and_speed_and_equals_the_batch_run(t
     assert summary.status == 'ok'
     assert metrics['equivalence']['max_position_difference_m'] <= 1e-6
     assert metrics['equivalence']['rows_compared'] == 501
+
+
+FAILING_NODE = """
+import sys
+from auv_nacfb.ros import container
+from auv_nacfb.ros.controller_node import ControllerNode
+original = ControllerNode.step
+calls = [0]
+
+def step(self, *args, **kwargs):
+    calls[0] += 1
+    if calls[0] == 100:
+        raise ZeroDivisionError('injected in the controller at its 100th step')
+    return original(self, *args, **kwargs)
+
+ControllerNode.step = step
+sys.exit(container.main(sys.argv[1:]))
+"""
+
+
+def test_a_node_that_raises_stops_the_container_and_the_plant_ends_the_run(tmp_path):
+    """Fault injection: the controller raises at step 100 -> one ERROR naming it, exit 1."""
+    config = REPO / 'config'
+    files = [a for name in ('vehicle', 'controllers', 'paper_spiral', 'safety',
+                            'sim_time_nodes')
+             for a in ('--params-file', str(config / f'{name}.yaml'))]
+    script = tmp_path / 'failing.py'
+    script.write_text(FAILING_NODE)
+    with own_domain() as domain:
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+        process = subprocess.Popen(
+            [sys.executable, str(script), *COMPUTE_NODES, '--ros-args', '-r', '__ns:=/auv',
+             *files, '-p', 'sim.duration:=5.0', '-p', 'sim.wait_for_odom_subscribers:=3'],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+        try:
+            output = process.communicate(timeout=60)[0].decode()
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    assert process.returncode == 1, output
+    assert re.search(r'ERROR.*/auv/nacfb_controller on_\w+ \(\w+\) raised ZeroDivisionError: '
+                     'injected in the controller at its 100th step; stopping every node',
+                     output), output
+    assert 'Traceback' in output                      # where, for the engineer
+    assert re.search(r'plant_sim\]: stopped: \d+ steps \(t = 0\.9[0-9]', output), output

@@ -268,8 +268,11 @@ def test_if_and_unless_choose_the_nodes_launched_as_launch_conditions_do():
     text = ("launch:\n- arg: {name: c, default: 'false'}\n"
             '- node: {pkg: auv_nacfb, exec: a, name: x, if: $(var c)}\n'
             '- node: {pkg: auv_nacfb, exec: b, name: x, unless: $(var c)}\n'
-            "- node: {pkg: auv_nacfb, exec: d, if: '1', unless: 'FALSE'}\n")
+            "- node: {pkg: auv_nacfb, exec: d, unless: 'FALSE'}\n")
     assert [n.executable for n in parse_launch_text(text, 'c.launch.yaml').nodes] == ['b', 'd']
+    with pytest.raises(LaunchError, match="'if' and 'unless' cannot be used together"):
+        parse_launch_text('launch:\n- node: {pkg: auv_nacfb, exec: d, if: "1", unless: "0"}\n',
+                          'c.launch.yaml')
     chosen = parse_launch_text(text, 'c.launch.yaml', {'c': 'True'}).nodes
     assert [n.executable for n in chosen] == ['a', 'd']
     assert chosen[0].ros_arguments() == ['--ros-args', '-r', '__node:=x']
@@ -584,3 +587,15 @@ def test_live_counts_the_bridge_among_the_odometry_subscribers_the_plant_waits_f
     plant = 'plant_sim' if composed == 'false' else 'component_container'
     assert waits.pop(plant) == ['5']
     assert not any(waits.values())          # no other node was given the parameter
+
+
+def test_two_unnamed_containers_in_one_namespace_get_labels_and_are_not_renamed():
+    """Another split: two component_container entries without name; neither renames."""
+    text = ('launch:\n'
+            '- node: {pkg: auv_nacfb, exec: component_container, namespace: auv,'
+            ' args: plant_sim}\n'
+            '- node: {pkg: auv_nacfb, exec: component_container, namespace: auv,'
+            ' args: path_guidance nacfb_controller}\n')
+    nodes = parse_launch_text(text, 'split.launch.yaml').nodes
+    assert [n.label for n in nodes] == ['auv/component_container', 'auv/component_container_2']
+    assert all('__node:=' not in ' '.join(n.ros_arguments()) for n in nodes)

@@ -376,6 +376,8 @@ def _parse_set_env(body: Any, ctx: _Context, where: str) -> tuple[str, str]:
 def _condition(body: Mapping[str, Any], ctx: _Context, where: str) -> bool:
     """Whether a node entry is launched: its ``if`` true and its ``unless`` false."""
     active = True
+    if 'if' in body and 'unless' in body:
+        raise ctx.error(where, "'if' and 'unless' cannot be used together (as launch)")
     for key, wanted in (('if', True), ('unless', False)):
         if key not in body:
             continue
@@ -418,6 +420,14 @@ def _parse_node(body: Any, ctx: _Context, where: str, names: set[str],
                             '(names of letters, digits and _ separated by /)')
     full_name = f'{namespace}/{name}' if namespace else f'/{name}'
     active = _condition(body, ctx, where)
+    if active and 'name' not in body:
+        # no name: the node is not renamed, the launcher labels it by its executable
+        # (two component_containers in one namespace: component_container, ..._2)
+        base, count = name, 1
+        while full_name in names:
+            count += 1
+            name = f'{base}_{count}'
+            full_name = f'{namespace}/{name}' if namespace else f'/{name}'
     if active and full_name in names:
         raise ctx.error(where, f'a node {full_name} is declared twice (the launcher names '
                         'its output and its shutdown order by node name)')

@@ -1,7 +1,8 @@
 r"""``component_container``: several of the package's nodes in one process, on one executor.
 
     ros2 run auv_nacfb component_container plant_sim path_guidance nacfb_controller \
-        disturbance_generator --ros-args -r __ns:=/auv --params-file ... -p use_sim_time:=true
+        disturbance_generator --ros-args -r __ns:=/auv --params-file config/vehicle.yaml \
+        ... --params-file config/sim_time_nodes.yaml
 
 The positional arguments name the nodes to compose, by their executable names (the ones
 ``ros2 run auv_nacfb`` knows); they are built in that order in one rclpy context, spun by
@@ -12,20 +13,22 @@ rcl's global arguments do (``__ns``, ``--params-file``, ``-p``); a rule for one 
 takes rcl's node prefix (``-r plant_sim:__ns:=/sim``, ``-p`` through a params file
 section ``/auv/plant_sim:``). Do not remap ``__node``: it would rename every node.
 
-Every node behaves as when it runs alone (same parameters, topics, QoS, checks, exit
-lines); docs/ros_graph.md, "Composition", gives the launch file entry and what differs
-(one process: a node that fails takes the others with it; a publisher outside the
-container of a topic it serves in-process is reported, not heard).
+Every node behaves as when it runs alone (same parameters, topics, checks, exit lines);
+docs/ros_graph.md, "Composition", gives the launch file entry and what differs (one
+process: a node that raises stops the others, and the plant ends the run ``stopped``; a
+publisher outside the container of a topic it serves in-process is reported, not heard;
+in-process delivery keeps every message, whatever the topic's depth).
 
 Exit codes: those of plant_sim when it is in the container (0 end of the scenario, 3, 4,
 5, ...; it ends the process), else 0 on SIGINT/SIGTERM; 2 for a bad argument or parameter
-(no node is left running); 1 when a node raised.
+(no node is left running); 1 when a node raised (one ERROR line names the callback).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import traceback
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -135,6 +138,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _spin(bus, nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
         return params.EXIT_OK
+    except Exception as error:  # noqa: BLE001 - a callback racing the shutdown (spin_node)
+        if type(error).__name__ == 'RCLError' and not rclpy.ok():
+            return params.EXIT_OK
+        raise
     finally:
         for node in reversed(nodes):
             node.destroy_node()
@@ -151,15 +158,37 @@ def _spin(bus: intra.Bus, nodes: list[Node]) -> int:
     watcher = nodes[0]
     watcher.create_timer(OUTSIDE_CHECK_PERIOD, lambda: bus.check_outside_publishers(watcher),
                          clock=Clock(clock_type=ClockType.STEADY_TIME))
-    ending = [node.finished for node in nodes if isinstance(getattr(node, 'finished', None),
-                                                            Future)]
-    finished = ending[0] if ending else Future()
+    ending = [node for node in nodes if isinstance(getattr(node, 'finished', None), Future)]
+    finished = ending[0].finished if ending else Future()
     context = executor.context
-    while not finished.done() and context.ok():
-        bus.spin_once(executor, SPIN_TIMEOUT)
-    bus.drain()
-    watcher.get_logger().info(bus.summary())
+    try:
+        while not finished.done() and context.ok():
+            bus.spin_once(executor, SPIN_TIMEOUT)
+    except Exception as error:  # noqa: BLE001 - one node failed: the others must not go on
+        if not context.ok():
+            raise
+        return _node_failed(bus, ending[0] if ending else None, error)
+    if context.ok():
+        bus.drain()
+    params.exit_logger(watcher).info(bus.summary())
     return finished.result() if finished.done() else params.EXIT_OK
+
+
+def _node_failed(bus: intra.Bus, plant: Node | None, error: Exception) -> int:
+    """Name the callback that raised, end the run as a crashed node process would; exit 1.
+
+    In separate processes the plant would time out on the dead node and give up; here the
+    node is gone with the process, so the plant ends the run at once (``stopped``, its final
+    /diagnostics for the recorder) and the container exits 1.
+    """
+    where = bus.failed_in or 'an executor callback'
+    text = f'{where} raised {type(error).__name__}: {error}'
+    logger = rclpy.logging.get_logger('component_container')
+    logger.error(f'{text}; stopping every node of this container\n'
+                 + ''.join(traceback.format_exception(error)).rstrip())
+    if plant is not None and not plant.ending:
+        plant.finish(params.EXIT_FAILURE, 'stopped', f'stopped: {text}')
+    return params.EXIT_FAILURE
 
 
 if __name__ == '__main__':

@@ -56,6 +56,15 @@ EXECUTOR_SLICE = 0.002
 _current: Bus | None = None
 
 
+def _callback_name(callback: Callable[[Any], None], msg: Any) -> str:
+    """Name a callback for an error line: ``/auv/nacfb_controller on_path_error (Float64...)``."""
+    owner = getattr(callback, '__self__', None)
+    node = getattr(owner, 'node', owner)
+    where = node.get_fully_qualified_name() if isinstance(node, Node) else ''
+    return (f'{where} {getattr(callback, "__name__", repr(callback))} '
+            f'({type(msg).__name__})').strip()
+
+
 def current() -> Bus | None:
     """Return the bus of this process's container, or None (a node process of its own)."""
     return _current
@@ -128,7 +137,10 @@ class LocalSubscription:
         return self.node.count_publishers(self.topic_name)
 
     def destroy(self) -> bool:
-        """Destroy the middleware subscription, if there is one."""
+        """Stop the delivery: the middleware subscription, or the in-process one."""
+        bus = current()
+        if self.local and bus is not None:
+            bus.remove(self)
         return self.dds.destroy() if self.dds is not None else True
 
 
@@ -143,6 +155,7 @@ class Bus:
         self.finalized = False
         self.delivered = 0
         self.executor_turn = 0.0
+        self.failed_in: str | None = None   # the callback that raised, for the error line
         self.reported: set[str] = set()
 
     # --- what conversions.publisher / conversions.subscription call --------------------------
@@ -197,6 +210,16 @@ class Bus:
         pub.local = [sub.callback for sub in self.subscriptions
                      if sub.local and sub.topic_name == pub.topic_name]
 
+    def remove(self, sub: LocalSubscription) -> None:
+        """Deliver nothing more to ``sub`` (destroyed); queued messages for it are dropped."""
+        if sub in self.subscriptions:
+            self.subscriptions.remove(sub)
+        for pub in self.publishers:
+            pub.local = [cb for cb in pub.local if cb is not sub.callback]
+        kept = [item for item in self.queue if item[0] is not sub.callback]
+        self.queue.clear()
+        self.queue.extend(kept)
+
     def _local_clock(self, node: Node) -> None:
         """Deliver /clock to ``node``'s TimeSource in-process instead of over the middleware.
 
@@ -235,9 +258,15 @@ class Bus:
         queue = self.queue
         popleft = queue.popleft
         for _ in range(len(queue)):
+            if not queue:       # a callback destroyed a subscription (remove)
+                break
             callback, msg = popleft()
             self.delivered += 1
-            callback(msg)
+            try:
+                callback(msg)
+            except Exception:
+                self.failed_in = _callback_name(callback, msg)
+                raise
 
     def spin_once(self, executor: Executor, timeout_sec: float) -> None:
         """Run one round: queued messages, and the executor's ready work at least every slice.
@@ -278,9 +307,9 @@ class Bus:
         inside: dict[str, int] = {}
         for pub in self.publishers:
             inside[pub.topic_name] = inside.get(pub.topic_name, 0) + 1
-        return {topic: node.count_publishers(topic) - inside.get(topic, 0)
-                for topic in sorted(self.local_topics)
-                if node.count_publishers(topic) > inside.get(topic, 0)}
+        counts = {topic: node.count_publishers(topic) for topic in sorted(self.local_topics)}
+        return {topic: count - inside.get(topic, 0) for topic, count in counts.items()
+                if count > inside.get(topic, 0)}
 
     def check_outside_publishers(self, node: Node) -> None:
         """Log one ERROR per topic served in-process that also has a publisher outside."""
