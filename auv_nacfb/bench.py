@@ -103,6 +103,14 @@ TOLERANCES: tuple[tuple[str, float, float, str], ...] = (
 )
 
 
+#: Absolute bounds, whatever the old value: a figure above its bound regressed.
+LIMITS: tuple[tuple[str, float], ...] = (
+    ('graph.*.equivalence_m', 1e-6),   # the deliverable: <= 1e-6 m from the in-process run
+)
+#: The verdict of a figure OLD had and NEW lost although its section ran (a regression).
+LOST = 'REGRESSED (lost: the section ran without it)'
+
+
 def tolerance(name: str) -> tuple[float, float]:
     """Return (relative, absolute) tolerance of figure ``name`` (:data:`TOLERANCES`)."""
     for pattern, relative, absolute, _ in TOLERANCES:
@@ -296,6 +304,9 @@ def measure_graph(config: Settings, work: Path, out: TextIO) -> Section:
                                          duration=config.graph_duration)
             except (RuntimeError, OSError) as exc:   # the graph failed: the floor still counts
                 arrangements[step] = {'failed': f'{exc} (log {log})'}
+                continue
+            if summary.status != 'ok':   # an incomplete bag: its speed is not the graph's
+                arrangements[step] = {'failed': f'run status {summary.status!r} (log {log})'}
                 continue
             arrangements[step] = graph_figures(summary)
             arrangements[step]['log'] = str(log)
@@ -564,6 +575,14 @@ def compare_figures(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[Comp
     result = []
     for name in sorted(set(old['figures']) | set(new['figures'])):
         a, b = old['figures'].get(name), new['figures'].get(name)
+        ran = name.split('.', 1)[0] in (new.get('sections') or {})
+        if a is not None and a.get('value') is not None and ran and (
+                b is None or b.get('value') is None):
+            # the section ran in NEW and lost a figure OLD had (it failed, or measured
+            # nothing): a regression, not a figure to skip
+            result.append(Comparison(name, a['value'], None, a.get('unit', ''),
+                                     a.get('better', ''), LOST))
+            continue
         if a is None or b is None:
             side = 'OLD' if a is None else 'NEW'
             here = b or a
@@ -586,6 +605,10 @@ def _judge(name: str, old: float | None, new: float | None, unit: str,
     if old is None or new is None:
         return Comparison(name, old, new, unit, better,
                           f'no value in {"OLD" if old is None else "NEW"}')
+    limit = next((bound for pattern, bound in LIMITS if fnmatch.fnmatchcase(name, pattern)),
+                 None)
+    if limit is not None and new > limit:
+        return Comparison(name, old, new, unit, better, 'REGRESSED', limit)
     relative, absolute = tolerance(name)
     allowed = max(relative * abs(old), absolute)
     worse = new - old if better == 'lower' else old - new
@@ -604,12 +627,17 @@ def format_comparison(rows: Sequence[Comparison], colour: bool) -> str:
         verdict = r.verdict
         if r.verdict == 'REGRESSED':
             verdict = f'{red}REGRESSED (worse by more than {r.allowed:.3g} {r.unit}){reset}'
+            limit = next((b for p, b in LIMITS if fnmatch.fnmatchcase(r.name, p)), None)
+            if limit is not None and r.new is not None and r.new > limit:
+                verdict = f'{red}REGRESSED (above the bound {limit:.3g} {r.unit}){reset}'
+        elif r.verdict == LOST:
+            verdict = f'{red}{LOST}{reset}'
         elif r.verdict == 'better':
             verdict = f'{green}better{reset}'
         lines.append(f'{r.name:{width}s} {_num_g(r.old, 11)} {_num_g(r.new, 11)} '
                      f'{ratio:>8s} {r.unit:8s} {r.better:6s} {verdict}')
-    regressed = sum(r.verdict == 'REGRESSED' for r in rows)
-    skipped = [r for r in rows if r.verdict not in ('ok', 'better', 'REGRESSED')]
+    regressed = sum(r.verdict in ('REGRESSED', LOST) for r in rows)
+    skipped = [r for r in rows if r.verdict not in ('ok', 'better', 'REGRESSED', LOST)]
     lines.append(f'{regressed} regressed, {len(rows) - regressed - len(skipped)} within '
                  f'tolerance or better, {len(skipped)} not compared'
                  + (' (missing on one side: a section not run or failed there)'
@@ -637,7 +665,7 @@ def compare(old_path: Path, new: Mapping[str, Any] | Path, out: TextIO | None = 
               f'{_load_text(load.get("start"))} -> {_load_text(load.get("end"))}', file=out)
     rows = compare_figures(old, new)
     print(format_comparison(rows, colour=_is_tty(out)), file=out)
-    return EXIT_REGRESSED if any(r.verdict == 'REGRESSED' for r in rows) else EXIT_OK
+    return EXIT_REGRESSED if any(r.verdict in ('REGRESSED', LOST) for r in rows) else EXIT_OK
 
 
 def _is_tty(out: TextIO) -> bool:

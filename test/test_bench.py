@@ -134,6 +134,8 @@ def test_equivalence_regresses_only_past_the_bound():
     name = 'graph.separate.equivalence_m'
     assert bench._judge(name, 3.6e-14, 5e-7, 'm', 'lower').verdict == 'ok'
     assert bench._judge(name, 3.6e-14, 2e-6, 'm', 'lower').verdict == 'REGRESSED'
+    # the bound holds whatever the old value: 0.9e-6 -> 1.1e-6 m is within 2x, yet above it
+    assert bench._judge(name, 0.9e-6, 1.1e-6, 'm', 'lower').verdict == 'REGRESSED'
 
 
 def test_cli_compare_exit_codes_and_marks(tmp_path, capsys):
@@ -426,3 +428,16 @@ def test_bare_chain_answers_every_step(tmp_path):
     assert figures['steps'] == 200 and figures['warmup'] == 20
     assert figures['steps_per_s'] > 0
     assert set(figures['cpu_us_per_step_by_role']) == {'plant', 'guidance', 'controller'}
+
+
+def test_a_figure_lost_by_a_section_that_ran_is_a_regression(tmp_path, capsys):
+    """NEW ran the graph section but has no composed rate (it failed): exit 1, not a skip."""
+    old = write(tmp_path / 'old.json', report_with({
+        'graph.composed.steps_per_s': (1300.0, 'steps/s', 'higher'),
+        'bags.growth_ratio': (1.0, '1', 'lower')}))
+    new = write(tmp_path / 'new.json', report_with(
+        {}, sections={'graph': {}}, errors={'graph.composed': 'the graph did not finish'}))
+    assert cli_main(['bench', '--compare', str(old), str(new)]) == bench.EXIT_REGRESSED
+    out = capsys.readouterr().out
+    assert 'graph.composed.steps_per_s' in out and 'lost: the section ran without it' in out
+    assert 'missing in NEW' in out          # bags did not run in NEW: not compared
