@@ -214,7 +214,9 @@ def test_the_composed_graph_equals_the_in_process_run_and_records_every_node(tmp
         try:
             code = launcher.wait(120.0)
         finally:
-            end_launcher(launcher, children)
+            # its children as late as possible, while its PID is still ours (alive)
+            alive = launcher.poll() is None
+            end_launcher(launcher, children | (children_of(launcher.pid) if alive else set()))
     output = log.read_text()
     assert code == 0, output
     assert re.search(r'\[launch\] auv/component_container exited normally', output), output
@@ -249,7 +251,9 @@ def test_sigkill_of_the_container_stops_the_graph_and_the_launcher_exits_1(tmp_p
             os.kill(box[0], signal.SIGKILL)
             code = launcher.wait(60.0)
         finally:
-            end_launcher(launcher, children)
+            # its children as late as possible, while its PID is still ours (alive)
+            alive = launcher.poll() is None
+            end_launcher(launcher, children | (children_of(launcher.pid) if alive else set()))
     output = log.read_text()
     assert code == 1, output
     assert "node 'auv/component_container' died (killed by SIGKILL)" in output, output
@@ -272,7 +276,9 @@ def test_sigint_to_the_composed_graph_stops_early_with_a_readable_bag(tmp_path):
             launcher.send_signal(signal.SIGINT)
             code = launcher.wait(60.0)
         finally:
-            end_launcher(launcher, children)
+            # its children as late as possible, while its PID is still ours (alive)
+            alive = launcher.poll() is None
+            end_launcher(launcher, children | (children_of(launcher.pid) if alive else set()))
     output = log.read_text()
     assert code == 130, output
     assert 'stopped early at t = ' in output, output
@@ -289,11 +295,12 @@ def test_graph_demo_reports_its_arrangement_and_speed_and_equals_the_batch_run(t
     import json
 
     from auv_nacfb.experiment import graph_demo
+    stream = io.StringIO()
     with own_domain() as domain:
         saved = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
         os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         try:
-            summary = graph_demo(tmp_path / 'run', figures=False, stream=io.StringIO(),
+            summary = graph_demo(tmp_path / 'run', figures=False, stream=stream,
                                  arrangement=arrangement, duration=5.0)
         finally:
             for key, value in saved.items():
@@ -301,6 +308,11 @@ def test_graph_demo_reports_its_arrangement_and_speed_and_equals_the_batch_run(t
                     os.environ.pop(key, None)
                 else:
                     os.environ[key] = value
+    started = re.findall(r'\[launch\] starting (\S+):', stream.getvalue())
+    assert started == (['auv/bag_recorder', 'auv/component_container']
+                       if arrangement == 'composed' else
+                       ['auv/bag_recorder', 'auv/disturbance_generator', 'auv/path_guidance',
+                        'auv/nacfb_controller', 'auv/plant_sim'])
     metrics = json.loads((tmp_path / 'run' / 'metrics.json').read_text())
     graph = metrics['graph']
     assert graph['arrangement'] == arrangement and graph['steps'] == 501
