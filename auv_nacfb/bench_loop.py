@@ -29,14 +29,10 @@ import sys
 import time
 from collections.abc import Sequence
 
-import numpy as np
-
-from auv_nacfb.core.closed_loop import LOG_BLOCK, RunResult, run, stop_reason
-from auv_nacfb.core.disturbance import GaussMarkov
+from auv_nacfb.core.closed_loop import LOG_BLOCK, RunResult, prepare, run, stop_reason
 from auv_nacfb.core.guidance import advance_parameter, path_errors
-from auv_nacfb.core.runlog import RunLog
 from auv_nacfb.core.scenario import Scenario
-from auv_nacfb.core.vehicle import plant_step, rate_constants
+from auv_nacfb.core.vehicle import plant_step
 
 STAGES = ('plant', 'guidance', 'controller', 'logging', 'other')
 #: Clock reads timed to estimate the cost of one (subtracted from each stage interval).
@@ -76,25 +72,10 @@ def instrumented_run(scenario: Scenario, controller_name: str | None = None
     in the loop).
     """
     clock = time.perf_counter
-    sim = scenario.sim
-    controller = scenario.make_controller(controller_name)
-    n = sim.n_steps
-    dt = sim.dt
-    log = RunLog.allocate(n, controller.telemetry_labels)
-    disturbance = GaussMarkov(scenario.disturbance, dt)
-    d_seq = disturbance.sequence(np.random.default_rng(sim.seed), n)
-    constants = rate_constants(scenario.vehicle)
-    hi_u, hi_q, hi_r = (float(v) for v in scenario.vehicle.tau_max)
+    (n, dt, log, d_seq, constants, (hi_u, hi_q, hi_r), path, u_r, max_abs_pitch, varpi, x,
+     z, step, block) = prepare(scenario, controller_name)
     lo_u, lo_q, lo_r = -hi_u, -hi_q, -hi_r
-    path = scenario.path
-    u_r = scenario.guidance.reference_speed
-    max_abs_pitch = sim.max_abs_pitch
-    varpi = scenario.initial_path_parameter()
-    x = [float(v) for v in sim.initial_state]
-    z = controller.initial_state(x, path_errors(path, varpi, x, u_r))
-    step = controller.step_floats
     status = 'ok'
-    block = np.empty((min(n, LOG_BLOCK), log.row_width))
     first = 0
     plant = guidance = control = logging = 0.0
     plants = 0

@@ -17,7 +17,9 @@ what the plant node integrates, bit for bit); docs/performance.md, "In-process l
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -53,31 +55,54 @@ def stop_reason(x: list[float], t: float, max_abs_pitch: float) -> str | None:
     return None
 
 
+class LoopStart(NamedTuple):
+    """What the loop starts from: :func:`run`'s and ``bench_loop.instrumented_run``'s."""
+
+    n: int                                  # steps
+    dt: float
+    log: RunLog                             # allocated for n steps
+    d_seq: np.ndarray                       # the disturbance of every step (eq 47)
+    constants: tuple                        # vehicle.rate_constants
+    tau_max: tuple[float, float, float]     # the saturation limits, floats
+    path: Any
+    u_r: float                              # reference speed
+    max_abs_pitch: float
+    varpi: float                            # the initial path parameter
+    x: list[float]                          # the initial state
+    z: Any                                  # the controller's initial state
+    step: Callable                          # controller.step_floats
+    block: np.ndarray                       # the rows collected before a log write
+
+
+def prepare(scenario: Scenario, controller_name: str | None = None) -> LoopStart:
+    """Build the controller, the log, the disturbance sequence and the initial state."""
+    sim = scenario.sim
+    controller = scenario.make_controller(controller_name)
+    n = sim.n_steps
+    log = RunLog.allocate(n, controller.telemetry_labels)
+    d_seq = GaussMarkov(scenario.disturbance, sim.dt).sequence(
+        np.random.default_rng(sim.seed), n)
+    path = scenario.path
+    u_r = scenario.guidance.reference_speed
+    varpi = scenario.initial_path_parameter()
+    x = [float(v) for v in sim.initial_state]
+    return LoopStart(n, sim.dt, log, d_seq, rate_constants(scenario.vehicle),
+                     tuple(float(v) for v in scenario.vehicle.tau_max), path, u_r,
+                     sim.max_abs_pitch, varpi, x,
+                     controller.initial_state(x, path_errors(path, varpi, x, u_r)),
+                     controller.step_floats, np.empty((min(n, LOG_BLOCK), log.row_width)))
+
+
 def run(scenario: Scenario, controller_name: str | None = None) -> RunResult:
     """Simulate the scenario in-process and return the preallocated, filled log.
 
     Each step's values go into one row of a small block (one array write per step), which
     is written to the log every :data:`LOG_BLOCK` steps (``RunLog.write_rows``).
     """
-    sim = scenario.sim
-    controller = scenario.make_controller(controller_name)
-    n = sim.n_steps
-    dt = sim.dt
-    log = RunLog.allocate(n, controller.telemetry_labels)
-    disturbance = GaussMarkov(scenario.disturbance, dt)
-    d_seq = disturbance.sequence(np.random.default_rng(sim.seed), n)
-    constants = rate_constants(scenario.vehicle)
-    hi_u, hi_q, hi_r = (float(v) for v in scenario.vehicle.tau_max)
+    (n, dt, log, d_seq, constants, (hi_u, hi_q, hi_r), path, u_r, max_abs_pitch, varpi, x,
+     z, step, block) = prepare(scenario, controller_name)
     lo_u, lo_q, lo_r = -hi_u, -hi_q, -hi_r
-    path = scenario.path
-    u_r = scenario.guidance.reference_speed
-    max_abs_pitch = sim.max_abs_pitch
-    varpi = scenario.initial_path_parameter()
-    x = [float(v) for v in sim.initial_state]
-    z = controller.initial_state(x, path_errors(path, varpi, x, u_r))
-    step = controller.step_floats
     status = 'ok'
-    block = np.empty((min(n, LOG_BLOCK), log.row_width))
     first = 0   # step of the block's row 0
     for k in range(n):
         t = k * dt
