@@ -534,7 +534,8 @@ class DemoLaunch:
 
     NODES = 5
 
-    def __init__(self, tmp_path: Path, *arguments: str) -> None:
+    def __init__(self, tmp_path: Path, *arguments: str, nodes: int = NODES) -> None:
+        self.expected_nodes = nodes   # processes: 2 with composed:=true (docs/ros_graph.md)
         self.domain_id, self.domain_lock = claim_domain()
         self.shm_before = shm_files()
         self.bag = tmp_path / 'bag'
@@ -560,7 +561,7 @@ class DemoLaunch:
             assert time.monotonic() < deadline, 'the graph never connected:\n' + self.output()
             time.sleep(0.1)
         self.nodes = children_of(self.process.pid)
-        assert len(self.nodes) == self.NODES, self.output()
+        assert len(self.nodes) == self.expected_nodes, self.output()
         return set(self.nodes)
 
     def close(self) -> None:

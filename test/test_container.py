@@ -20,7 +20,7 @@ import pytest
 import rclpy
 from rclpy.node import Node
 from rclpy.time_source import TimeSource
-from ros_harness import children_of, end_launcher, is_alive, own_domain
+from ros_harness import DemoLaunch, is_alive, own_domain
 from std_msgs.msg import Float64MultiArray
 
 from auv_nacfb.bag.reader import read_run_bag
@@ -194,35 +194,24 @@ def test_a_publisher_outside_the_container_of_a_local_topic_is_reported(bus_node
 
 # --- the composed graph -----------------------------------------------------------------------
 
-def _launch(tmp_path: Path, domain: int, *arguments: str) -> tuple[subprocess.Popen, Path]:
-    log = tmp_path / 'launch.log'
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1')
-    with log.open('wb') as sink:
-        process = subprocess.Popen(
-            [sys.executable, '-m', 'auv_nacfb.cli', 'launch', str(LAUNCH_FILE),
-             f'bag_path:={tmp_path / "bag"}', 'composed:=true', *arguments], stdout=sink,
-            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, cwd=REPO)
-    return process, log
+def _composed(tmp_path: Path, *arguments: str) -> DemoLaunch:
+    """Start the demo launch with composed:=true: the recorder and one component_container."""
+    return DemoLaunch(tmp_path, 'composed:=true', *arguments, nodes=2)
 
 
 def test_the_composed_graph_equals_the_in_process_run_and_records_every_node(tmp_path):
     """10 s in one container: bag complete, <= 1e-6 m from the batch run, timers ran."""
-    with own_domain() as domain:
-        launcher, log = _launch(tmp_path, domain, 'duration:=10.0')
-        children: set[int] = set()
-        try:
-            code = launcher.wait(120.0)
-        finally:
-            # its children as late as possible, while its PID is still ours (alive)
-            alive = launcher.poll() is None
-            end_launcher(launcher, children | (children_of(launcher.pid) if alive else set()))
-    output = log.read_text()
+    demo = _composed(tmp_path, 'duration:=10.0')
+    try:
+        code = demo.process.wait(120.0)
+    finally:
+        demo.close()
+    output = demo.output()
     assert code == 0, output
     assert re.search(r'\[launch\] auv/component_container exited normally', output), output
     for node in COMPUTE_NODES[1:]:     # each node's exit line, from the one process
         assert '[auv/component_container] [INFO]' in output and f'[{node}.exit]' in output
-    bag = read_run_bag(tmp_path / 'bag')
+    bag = read_run_bag(demo.bag)
     config = resolve_config(overrides=['sim.duration=10.0'])
     reference = run(Scenario.from_config(config), 'nacfb').log
     assert bag.log.n == reference.n == 1001
@@ -234,27 +223,17 @@ def test_the_composed_graph_equals_the_in_process_run_and_records_every_node(tmp
 
 def test_sigkill_of_the_container_stops_the_graph_and_the_launcher_exits_1(tmp_path):
     """One process for four nodes: its death is the graph's, reported as a node death."""
-    with own_domain() as domain:
-        launcher, log = _launch(tmp_path, domain)
-        children: set[int] = set()
-        try:
-            deadline = time.monotonic() + 60.0
-            while 'graph connected' not in log.read_text():
-                assert launcher.poll() is None, log.read_text()
-                assert time.monotonic() < deadline, log.read_text()
-                time.sleep(0.2)
-            children = children_of(launcher.pid)
-            assert len(children) == 2, log.read_text()   # the recorder and the container
-            box = [pid for pid in children
-                   if b'component_container' in Path(f'/proc/{pid}/cmdline').read_bytes()]
-            assert len(box) == 1
-            os.kill(box[0], signal.SIGKILL)
-            code = launcher.wait(60.0)
-        finally:
-            # its children as late as possible, while its PID is still ours (alive)
-            alive = launcher.poll() is None
-            end_launcher(launcher, children | (children_of(launcher.pid) if alive else set()))
-    output = log.read_text()
+    demo = _composed(tmp_path)
+    try:
+        children = demo.wait_connected()   # the recorder and the container
+        box = [pid for pid in children
+               if b'component_container' in Path(f'/proc/{pid}/cmdline').read_bytes()]
+        assert len(box) == 1
+        os.kill(box[0], signal.SIGKILL)
+        code = demo.process.wait(60.0)
+    finally:
+        demo.close()
+    output = demo.output()
     assert code == 1, output
     assert "node 'auv/component_container' died (killed by SIGKILL)" in output, output
     assert not [pid for pid in children if is_alive(pid)], output
@@ -262,28 +241,19 @@ def test_sigkill_of_the_container_stops_the_graph_and_the_launcher_exits_1(tmp_p
 
 def test_sigint_to_the_composed_graph_stops_early_with_a_readable_bag(tmp_path):
     """Ctrl-C: the plant in the container logs where it stopped; exit 130; bag interrupted."""
-    with own_domain() as domain:
-        launcher, log = _launch(tmp_path, domain)
-        children: set[int] = set()
-        try:
-            deadline = time.monotonic() + 60.0
-            while 'graph connected' not in log.read_text():
-                assert launcher.poll() is None, log.read_text()
-                assert time.monotonic() < deadline, log.read_text()
-                time.sleep(0.2)
-            time.sleep(2.0)
-            children = children_of(launcher.pid)
-            launcher.send_signal(signal.SIGINT)
-            code = launcher.wait(60.0)
-        finally:
-            # its children as late as possible, while its PID is still ours (alive)
-            alive = launcher.poll() is None
-            end_launcher(launcher, children | (children_of(launcher.pid) if alive else set()))
-    output = log.read_text()
+    demo = _composed(tmp_path)
+    try:
+        children = demo.wait_connected()
+        time.sleep(2.0)
+        demo.process.send_signal(signal.SIGINT)
+        code = demo.process.wait(60.0)
+    finally:
+        demo.close()
+    output = demo.output()
     assert code == 130, output
     assert 'stopped early at t = ' in output, output
     assert not [pid for pid in children if is_alive(pid)], output
-    bag = read_run_bag(tmp_path / 'bag')
+    bag = read_run_bag(demo.bag)
     assert bag.log.n > 100 and bag.metadata['status'] == 'interrupted'
 
 
