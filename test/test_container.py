@@ -266,18 +266,11 @@ def test_graph_demo_reports_its_arrangement_and_speed_and_equals_the_batch_run(t
 
     from auv_nacfb.experiment import graph_demo
     stream = io.StringIO()
-    with own_domain() as domain:
-        saved = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
-        os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        try:
-            summary = graph_demo(tmp_path / 'run', figures=False, stream=stream,
-                                 arrangement=arrangement, duration=5.0)
-        finally:
-            for key, value in saved.items():
-                if value is None:
-                    os.environ.pop(key, None)
-                else:
-                    os.environ[key] = value
+    with own_domain() as domain, pytest.MonkeyPatch.context() as env:
+        env.setenv('ROS_DOMAIN_ID', str(domain))       # the launcher's and its nodes'
+        env.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        summary = graph_demo(tmp_path / 'run', figures=False, stream=stream,
+                             arrangement=arrangement, duration=5.0)
     started = re.findall(r'\[launch\] starting (\S+):', stream.getvalue())
     assert started == (['auv/bag_recorder', 'auv/component_container']
                        if arrangement == 'composed' else
