@@ -47,6 +47,7 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.subscription import Subscription
+from rosgraph_msgs.msg import Clock
 
 CLOCK_TOPIC = '/clock'
 #: s (wall): while messages are queued, the executor gets a turn at least this often, so a
@@ -184,11 +185,9 @@ class Bus:
         published = {pub.topic_name for pub in self.publishers}
         for sub in self.subscriptions:
             self._connect_subscription(sub, published)
-        for pub in self.publishers:
-            self._connect(pub)
         if CLOCK_TOPIC in published:
             for node in nodes:
-                self._local_clock(node)
+                self._local_clock(node, published)
         self.finalized = True
 
     def _connect_subscription(self, sub: LocalSubscription,
@@ -220,7 +219,7 @@ class Bus:
         self.queue.clear()
         self.queue.extend(kept)
 
-    def _local_clock(self, node: Node) -> None:
+    def _local_clock(self, node: Node, published: set[str]) -> None:
         """Deliver /clock to ``node``'s TimeSource in-process instead of over the middleware.
 
         Uses rclpy's TimeSource internals (``Node._time_source``, ``TimeSource._clock_sub``,
@@ -231,14 +230,10 @@ class Bus:
             return
         node.destroy_subscription(source._clock_sub)
         source._clock_sub = None
-        sub = LocalSubscription(node, type(None), CLOCK_TOPIC, source.clock_callback,
+        sub = LocalSubscription(node, Clock, CLOCK_TOPIC, source.clock_callback,
                                 QoSProfile(depth=1))
-        sub.local = True
         self.subscriptions.append(sub)
-        self.local_topics.add(CLOCK_TOPIC)
-        for pub in self.publishers:
-            if pub.topic_name == CLOCK_TOPIC:
-                pub.local.append(source.clock_callback)
+        self._connect_subscription(sub, published)   # local: the container publishes it
 
     # --- running ------------------------------------------------------------------------------
 
