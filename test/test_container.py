@@ -48,6 +48,7 @@ def test_the_container_names_its_nodes_and_refuses_what_it_cannot_hold(caplog):
                        (['plantsim'], "unknown node 'plantsim'"),
                        (['plant_sim', 'plant_sim'], 'given twice: plant_sim'),
                        ([], 'no node to compose'),
+                       (['plant_sim', '--verbose'], r'unknown option\(s\) --verbose'),
                        (['--ros-args', '-p', 'x:=1'], 'no node to compose')):
         with pytest.raises(ValueError, match=text):
             container.parse_arguments(argv)

@@ -26,7 +26,6 @@ Exit codes: those of plant_sim when it is in the container (0 end of the scenari
 
 from __future__ import annotations
 
-import argparse
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -91,12 +90,13 @@ def parse_arguments(argv: Sequence[str]) -> list[str]:
     ValueError
         No node, an unknown or repeated one, or one that cannot be composed.
     """
-    parser = argparse.ArgumentParser(prog='component_container', add_help=False)
-    parser.add_argument('nodes', nargs='*')
-    own = list(argv)
-    if '--ros-args' in own:
-        own = own[:own.index('--ros-args')]
-    names = parser.parse_known_args(own)[0].nodes
+    names = list(argv)
+    if '--ros-args' in names:
+        names = names[:names.index('--ros-args')]
+    options = [name for name in names if name.startswith('-')]
+    if options:
+        raise ValueError(f'unknown option(s) {", ".join(options)}: the arguments are node '
+                         'names, then --ros-args ...')
     if not names:
         raise ValueError('no node to compose: give one or more of '
                          f'{", ".join(COMPOSABLE)}')
