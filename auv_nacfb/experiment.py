@@ -186,7 +186,7 @@ def max_position_difference(a, b) -> float:
 
 #: plant_sim's last line: ``finished: N steps (t = T s) in W s wall (R steps/s); ...``.
 _PLANT_RATE = re.compile(r'\[[\w./]*plant_sim\]: finished: (\d+) steps .* in ([\d.]+) s wall '
-                         r'\((\d+) steps/s\)')
+                         r'\(\d+ steps/s\)')
 
 
 class _RateTee:
