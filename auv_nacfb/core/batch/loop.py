@@ -1,0 +1,263 @@
+"""The batched closed loop: N runs of one scenario structure stepped together (issue 12).
+
+:func:`run_batch` is ``closed_loop.run`` for N scenarios at once, with a run axis: the state
+of every run is one (10, N) array, the path parameter an (N,) array, and each step calls the
+batched guidance, controller, saturation, plant and disturbance once for all N runs
+(core/batch/guidance.py, controllers.py, plant.py, disturbance.py). The step is the same::
+
+  1. guidance: path errors of x_k with respect to P = p(varpi_k)        (eqs 5-11)
+  2. controller: tau_k from (x_k, errors_k); its state advances to k+1  (eqs 14-41)
+  3. plant: saturate tau_k; RK4 over [t_k, t_k+1) with tau_k, d_k held   (eqs 3-4, 48)
+  4. disturbance d_k+1 (eq 47) and virtual target varpi_k+1
+
+What may differ between the runs of a batch: the seed, every numeric gain, the initial
+state and initial path parameter, the plant's vehicle, the controller's nominal model, the
+disturbance's gains and time constants, the reference speed and sim.max_abs_pitch. What must
+be equal (:func:`batch_key`): the path, dt, the number of steps, the controller type and its
+structural options (booleans, choices, list lengths). A scenario the batched engine does not
+cover (:func:`engine_of`: the REMUS plant, a measurement model, the crab compensation, the
+options a batched controller refuses) runs on the scalar engine in :func:`simulate`.
+
+Each run of a batch equals the same run done alone (``closed_loop.run``) up to numpy's SIMD
+transcendental functions, about 1 ulp per call against libm's (docs/sweeps.md, "The batched
+engine"): + - * / and sqrt are the scalar code's expressions in its order, so they round the
+same. No operation reduces across the run axis, so a run's floats do not depend on the batch
+it is in. A run that stops (pitch guard, non-finite state: ``closed_loop.stop_reason``, the
+same verdict) is masked: its state stays frozen at its last logged value, its log ends where
+the scalar run's does, and the other runs go on untouched.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from auv_nacfb.core.batch import guidance as batch_guidance
+from auv_nacfb.core.batch.common import BatchUnsupported, uniform
+from auv_nacfb.core.batch.controllers import make_batch_controller
+from auv_nacfb.core.batch.disturbance import BatchDisturbance
+from auv_nacfb.core.batch.plant import plant_step, stack_constants
+from auv_nacfb.core.closed_loop import RunResult, run, stop_reason
+from auv_nacfb.core.runlog import PATH_ERROR_LABELS, ROW_GROUPS, RunLog
+from auv_nacfb.core.scenario import Scenario
+
+#: Steps collected in the per-step block before they are copied into the runs' logs.
+BATCH_LOG_BLOCK = 256
+#: Runs per batch when :func:`simulate` is not told otherwise: about 1.4 GB of logs (20 001
+#: steps x 35 values x 8 bytes per run) and within 10 % of the speed of 500 (docs/sweeps.md).
+DEFAULT_BATCH_SIZE = 250
+
+
+def _structure(value: Any) -> Hashable:
+    """The shape of a configuration value with its numbers blanked (booleans, text kept)."""
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, (int, float)):
+        return '#'   # any number: a per-run value of the batch
+    if isinstance(value, Mapping):
+        return tuple(sorted((str(k), _structure(v)) for k, v in value.items()))
+    if isinstance(value, (list, tuple)):
+        return ('[]', len(value), tuple(_structure(v) for v in value))
+    return repr(value)
+
+
+def engine_of(scenario: Scenario, controller_name: str | None = None) -> str:
+    """Return 'batched', or 'scalar: <why>' for a scenario the batched engine does not cover."""
+    kind = controller_name or scenario.controller_type
+    if scenario.plant.type != 'five_dof':
+        return f'scalar: plant.type = {scenario.plant.type} is not batched'
+    if scenario.measurement.enabled:
+        return 'scalar: measurement.enabled = true is not batched'
+    if scenario.guidance.sideslip_compensation != 'none':
+        return (f'scalar: guidance.sideslip_compensation = '
+                f'{scenario.guidance.sideslip_compensation} is not batched')
+    try:
+        make_batch_controller([scenario.make_controller(kind)])
+    except BatchUnsupported as exc:
+        return f'scalar: {exc}'
+    return 'batched'
+
+
+def batch_key(scenario: Scenario, controller_name: str | None = None) -> Hashable:
+    """Runs with equal keys may share a batch: path, dt, steps, controller structure, engine.
+
+    Numbers anywhere in the controller's section are per-run values; its booleans, choices
+    and list lengths are structure. A scalar-engine scenario's key says so (its runs are run
+    one by one anyway).
+    """
+    kind = controller_name or scenario.controller_type
+    sim = scenario.sim
+    return (engine_of(scenario, kind), kind, sim.dt, sim.n_steps,
+            repr(sorted(scenario.path.to_config().items())),
+            bool(scenario.guidance.speed_times),
+            _structure(scenario.config.get('controller', {}).get(kind, {})))
+
+
+def _column(values: Sequence[float]) -> np.ndarray:
+    return np.array(values, dtype=float)
+
+
+def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
+              telemetry: bool = True) -> list[RunResult]:
+    """Simulate N scenarios of one structure together; return each run's result.
+
+    Each ``RunResult`` is the one ``closed_loop.run(scenarios[i], controller_name)`` returns,
+    log and status, to about 1 ulp per transcendental call (module docstring).
+    ``telemetry`` False leaves the controller telemetry out of the logs (an (n, 0) group:
+    what the KPIs need, 45 % less memory for NACFB); True keeps it (bags).
+
+    Raises
+    ------
+    BatchUnsupported
+        The scenarios differ in structure (:func:`batch_key`) or one is not batched.
+    """
+    if not scenarios:
+        return []
+    keys = {batch_key(s, controller_name) for s in scenarios}
+    if len(keys) > 1:
+        raise BatchUnsupported('the scenarios of a batch differ in structure (path, dt, '
+                               'duration or controller options); plan them with simulate()')
+    engine = next(iter(keys))[0]
+    if engine != 'batched':
+        raise BatchUnsupported(engine.removeprefix('scalar: '))
+    first = scenarios[0]
+    n_runs = len(scenarios)
+    sim = first.sim
+    n, dt, path = sim.n_steps, sim.dt, first.path
+    controllers = [s.make_controller(controller_name) for s in scenarios]
+    ctrl = make_batch_controller(controllers)
+    labels = ctrl.telemetry_labels if telemetry else ()
+    disturbance = BatchDisturbance([s.disturbance for s in scenarios],
+                                   [s.sim.seed for s in scenarios], dt, n)
+    constants = stack_constants([s.vehicle for s in scenarios])
+    hi = [uniform([float(s.vehicle.tau_max[i]) for s in scenarios]) for i in range(3)]
+    lo = [-v for v in hi]
+    max_abs_pitch = uniform([s.sim.max_abs_pitch for s in scenarios])
+    pitch_limits = [s.sim.max_abs_pitch for s in scenarios]
+    u_r: Any = uniform([s.guidance.reference_speed for s in scenarios])
+    profiles = [s.guidance.step_speeds(dt, n) for s in scenarios]
+    speeds = None
+    if any(p is not None for p in profiles):   # guidance.speed_profile: u_r(t_k) per run
+        speeds = np.array([p if p is not None else [s.guidance.reference_speed] * n
+                           for p, s in zip(profiles, scenarios, strict=True)]).T.copy()
+    x = np.array([s.sim.initial_state for s in scenarios], dtype=float).T.copy()
+    varpi = _column([s.initial_path_parameter() for s in scenarios])
+    # closed_loop.prepare starts the controller on the errors at guidance.reference_speed
+    z = ctrl.initial_state(x, batch_guidance.path_errors(path, varpi, x, u_r))
+
+    # the logs: one (n, W) array per run, W = t, state, path errors, tau, applied, d, telemetry
+    width = 1 + sum(len(group) for group in ROW_GROUPS) + len(labels)
+    store = np.full((n_runs, n, width), np.nan)
+    block_len = min(n, BATCH_LOG_BLOCK)
+    block = np.empty((block_len, width, n_runs))
+    n_err = len(PATH_ERROR_LABELS)
+    c_state, c_err = 1, 11
+    c_tau = c_err + n_err
+    c_app, c_d, c_tel = c_tau + 3, c_tau + 6, c_tau + 11
+    stopped = np.zeros(n_runs, dtype=bool)
+    length = np.full(n_runs, n)
+    status = ['ok'] * n_runs
+    start = 0     # step of the block's row 0
+    d_block = disturbance.block(0, block_len)
+    k = 0
+    with np.errstate(all='ignore'):   # masked (stopped) lanes may overflow: never read
+        for k in range(n):
+            j = k - start
+            t = k * dt
+            if speeds is not None:
+                u_r = speeds[k]
+            err = batch_guidance.path_errors(path, varpi, x, u_r)
+            z, tau, tele = ctrl.step(z, x, err)
+            tau_u, tau_q, tau_r = tau
+            applied = (np.minimum(np.maximum(tau_u, lo[0]), hi[0]),
+                       np.minimum(np.maximum(tau_q, lo[1]), hi[1]),
+                       np.minimum(np.maximum(tau_r, lo[2]), hi[2]))
+            d = d_block[j]
+            row = block[j]
+            row[0] = t
+            row[c_state:c_err] = x
+            for i, value in enumerate(err):
+                row[c_err + i] = value
+            row[c_tau], row[c_tau + 1], row[c_tau + 2] = tau
+            row[c_app], row[c_app + 1], row[c_app + 2] = applied
+            row[c_d:c_tel] = d
+            if labels:
+                for i, value in enumerate(tele):
+                    row[c_tel + i] = value
+            if j == block_len - 1 or k == n - 1:
+                store[:, start:k + 1] = block[:j + 1].transpose(2, 0, 1)
+                start = k + 1
+                if k < n - 1:
+                    d_block = disturbance.block(start, min(block_len, n - start))
+            if k == n - 1:
+                break
+            x_next = plant_step(x, applied, d, constants, dt)
+            varpi = batch_guidance.advance_parameter(path, varpi, u_r, dt)
+            # closed_loop.run's test: finite sum and pitch inside its limit, else ask
+            # stop_reason (the same verdict, the same message)
+            bad = ~(np.isfinite(x_next.sum(axis=0)) & (np.abs(x_next[3]) < max_abs_pitch))
+            bad &= ~stopped
+            if bad.any():
+                for i in np.flatnonzero(bad).tolist():
+                    reason = stop_reason(x_next[:, i].tolist(), t + dt, pitch_limits[i])
+                    if reason is not None:
+                        status[i] = reason
+                        length[i] = k + 1
+                        stopped[i] = True
+            if stopped.any():   # frozen at the last logged state: finite, never read again
+                x_next[:, stopped] = x[:, stopped]
+                if stopped.all():   # the rows not yet copied, then stop
+                    if start <= k:
+                        store[:, start:k + 1] = block[:k + 1 - start].transpose(2, 0, 1)
+                    break
+            x = x_next
+    return [RunResult(_log(store[i], int(length[i]), labels), status[i])
+            for i in range(n_runs)]
+
+
+def _log(rows: np.ndarray, n: int, labels: tuple[str, ...]) -> RunLog:
+    """The RunLog of one run: views of its first ``n`` rows of the batch store."""
+    rows = rows[:n]
+    log = RunLog(t=rows[:, 0], state=rows[:, 1:11], path_error=rows[:, 11:24],
+                 tau_cmd=rows[:, 24:27], tau_applied=rows[:, 27:30],
+                 disturbance=rows[:, 30:35], telemetry=rows[:, 35:35 + len(labels)],
+                 telemetry_labels=labels, n=n)
+    return log
+
+
+def simulate(scenarios: Sequence[Scenario], controller_name: str | None = None,
+             batch_size: int = DEFAULT_BATCH_SIZE, telemetry: bool = True
+             ) -> tuple[list[RunResult], list[str]]:
+    """Run every scenario, batching those that share a structure; (results, engine per run).
+
+    The results are in the order of ``scenarios``. Scenarios the batched engine does not
+    cover run one by one on ``closed_loop.run``; the engine list says which ran how
+    ('batched' or 'scalar: <why>').
+    """
+    if batch_size < 1:
+        raise ValueError(f'batch_size must be >= 1, got {batch_size}')
+    groups: dict[Hashable, list[int]] = {}
+    for i, scenario in enumerate(scenarios):
+        groups.setdefault(batch_key(scenario, controller_name), []).append(i)
+    results: list[RunResult | None] = [None] * len(scenarios)
+    engines = [''] * len(scenarios)
+    for key, members in groups.items():
+        engine = key[0]
+        for i in members:
+            engines[i] = engine
+        if engine != 'batched':
+            for i in members:
+                results[i] = run(scenarios[i], controller_name)
+            continue
+        for lo in range(0, len(members), batch_size):
+            chunk = members[lo:lo + batch_size]
+            for i, result in zip(chunk, run_batch([scenarios[i] for i in chunk],
+                                                  controller_name, telemetry), strict=True):
+                results[i] = result
+    return results, engines
+
+
+__all__ = ['BATCH_LOG_BLOCK', 'DEFAULT_BATCH_SIZE', 'batch_key', 'engine_of', 'run_batch',
+           'simulate']

@@ -1,0 +1,146 @@
+"""The batched closed loop (core/batch/loop.py) against runs done alone (closed_loop.run).
+
+Each run of a batch must equal the same run alone to <= 1e-9 m over its whole trajectory
+(issue 12); runs that stop early are masked and stop where and why the run alone does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from auv_nacfb.config import resolve_config
+from auv_nacfb.core.batch.common import BatchUnsupported
+from auv_nacfb.core.batch.loop import batch_key, engine_of, run_batch, simulate
+from auv_nacfb.core.closed_loop import run
+from auv_nacfb.core.metrics import compute_kpis
+from auv_nacfb.core.scenario import Scenario
+
+#: m: the issue's bound on |position(batched) - position(alone)| over the trajectory.
+POSITION_TOLERANCE = 1e-9
+
+
+def scenario(*overrides: str, files: tuple[str, ...] = ()) -> Scenario:
+    return Scenario.from_config(resolve_config(list(files), ['sim.duration=40', *overrides]))
+
+
+def position_gap(a, b) -> float:
+    assert a.n == b.n
+    return float(np.max(np.linalg.norm(a.state[:, :3] - b.state[:, :3], axis=1)))
+
+
+def assert_like_alone(batch, scenarios, tolerance=POSITION_TOLERANCE):
+    worst = 0.0
+    for result, sc in zip(batch, scenarios, strict=True):
+        alone = run(sc)
+        assert result.status == alone.status
+        assert result.log.n == alone.log.n
+        worst = max(worst, position_gap(result.log, alone.log))
+        for name in ('path_error', 'tau_cmd', 'tau_applied', 'disturbance'):
+            got, want = getattr(result.log, name), getattr(alone.log, name)
+            scale = np.maximum(1.0, np.abs(want))
+            assert np.nanmax(np.abs(got - want) / scale) <= 1e-8, name
+        assert result.log.telemetry_labels == alone.log.telemetry_labels
+        scale = np.maximum(1.0, np.abs(alone.log.telemetry))
+        assert np.max(np.abs(result.log.telemetry - alone.log.telemetry) / scale) <= 1e-8
+    assert worst <= tolerance
+    return worst
+
+
+MIXES = {
+    'nacfb': [(), ('sim.seed=3',), ('controller.nacfb.sigma=[0.5, 0.3, 0.2]',
+                                    'controller.nacfb.chi_vel=[12.0, 6.0, 9.0]'),
+              ('controller.nominal_inertia_scale=0.7', 'sim.seed=5'),
+              ('sim.initial_state=[0.0, 4.0, 2.0, 0.0, 1.2, 0.5, 0.0, 0.0, 0.0, 0.0]',),
+              ('vehicle.damping_linear=[0.3, 0.6, 0.6, 0.8, 0.8]', 'disturbance.gain=[9.0, '
+               '8.0, 8.0, 9.0, 9.0]', 'guidance.reference_speed=1.2')],
+    'smc': [('controller.type=smc',), ('controller.type=smc', 'sim.seed=7'),
+            ('controller.type=smc', 'controller.smc.reaching_gain=[3.0, 1.5, 1.5]'),
+            ('controller.type=smc', 'controller.nominal_damping_scale=1.0')],
+    'backstepping': [('controller.type=backstepping',),
+                     ('controller.type=backstepping', 'sim.seed=2'),
+                     ('controller.type=backstepping', 'controller.backstepping.p2=[8.0, 4.0, '
+                      '4.0]'),
+                     ('controller.type=backstepping', 'controller.nominal_inertia_scale=1.3')],
+}
+
+
+@pytest.mark.parametrize('kind', sorted(MIXES))
+def test_each_run_of_a_batch_equals_the_run_alone(kind):
+    scenarios = [scenario(*o) for o in MIXES[kind]]
+    assert len({batch_key(s) for s in scenarios}) == 1
+    assert_like_alone(run_batch(scenarios), scenarios)
+
+
+def test_a_helix_batch_equals_its_runs_alone():
+    files = ('config/scenarios/helix_port.yaml',)
+    scenarios = [scenario(f'sim.seed={s}', files=files) for s in (0, 1)]
+    scenarios.append(scenario('controller.nacfb.chi_int=[3.0, 2.0, 2.0]', files=files))
+    assert_like_alone(run_batch(scenarios), scenarios)
+
+
+def test_a_run_does_not_depend_on_the_batch_it_is_in():
+    runs = [scenario(f'sim.seed={s}') for s in range(5)]
+    alone = run_batch(runs[2:3])[0].log
+    mixed = run_batch([runs[4], runs[0], runs[2], runs[1]])[2].log
+    assert np.array_equal(alone.state, mixed.state)
+    assert np.array_equal(alone.tau_cmd, mixed.tau_cmd)
+
+
+def test_a_run_that_stops_is_masked_and_the_others_go_on():
+    # a pitch guard of 2 deg stops the diving spiral early, where the run alone stops
+    scenarios = [scenario('sim.seed=1'), scenario('sim.max_abs_pitch=0.035'),
+                 scenario('sim.seed=4')]
+    batch = run_batch(scenarios)
+    assert batch[1].status.startswith('pitch ')
+    assert batch[1].log.n < batch[0].log.n == batch[2].log.n
+    assert_like_alone(batch, scenarios)
+
+
+def test_a_run_that_becomes_non_finite_stops_with_the_scalar_message():
+    # a vehicle whose surge inertia is tiny for its thrust integrates to inf (RK4 unstable)
+    scenarios = [scenario(), scenario('vehicle.m11=1e-12', 'controller.nominal_inertia_scale=1.0')]
+    batch = run_batch(scenarios)
+    alone = run(scenarios[1])
+    assert batch[1].status == alone.status != 'ok'
+    assert batch[1].log.n == alone.log.n
+    assert batch[0].status == 'ok'
+    assert position_gap(batch[0].log, run(scenarios[0]).log) <= POSITION_TOLERANCE
+
+
+def test_the_kpis_of_a_batched_run_equal_the_run_alone():
+    sc = scenario('sim.duration=120', 'sim.seed=6')
+    batched = compute_kpis(run_batch([sc, scenario('sim.duration=120')])[0].log,
+                           sc.vehicle.tau_max)
+    alone = compute_kpis(run(sc).log, sc.vehicle.tau_max)
+    assert batched['convergence_time_s'] == alone['convergence_time_s']
+    for name in ('s', 'e', 'h', 'theta_e', 'psi_e'):
+        assert batched['rms'][name] == pytest.approx(alone['rms'][name], rel=1e-9, abs=1e-12)
+
+
+def test_a_speed_profile_batches():
+    files = ('config/scenarios/speed_profile.yaml',)
+    scenarios = [scenario(f'sim.seed={s}', files=files) for s in (0, 3)]
+    assert_like_alone(run_batch(scenarios), scenarios)
+
+
+def test_simulate_plans_batches_and_runs_the_rest_alone():
+    noisy = scenario('measurement.enabled=true')
+    helix = scenario(files=('config/scenarios/helix_port.yaml',))
+    plain = [scenario(f'sim.seed={s}') for s in range(3)]
+    assert engine_of(noisy).startswith('scalar: measurement.enabled')
+    assert engine_of(plain[0]) == 'batched'
+    order = [plain[0], noisy, helix, plain[1], plain[2]]
+    results, engines = simulate(order, batch_size=2)
+    assert engines == ['batched', engine_of(noisy), 'batched', 'batched', 'batched']
+    for result, sc in zip(results, order, strict=True):
+        assert position_gap(result.log, run(sc).log) <= POSITION_TOLERANCE
+
+
+def test_a_batch_of_different_structures_is_refused():
+    with pytest.raises(BatchUnsupported, match='differ in structure'):
+        run_batch([scenario(), scenario(files=('config/scenarios/helix_port.yaml',))])
+    with pytest.raises(BatchUnsupported, match='measurement.enabled'):
+        run_batch([scenario('measurement.enabled=true')])
+    with pytest.raises(ValueError, match='batch_size'):
+        simulate([scenario()], batch_size=0)
