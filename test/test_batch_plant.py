@@ -21,7 +21,7 @@ from auv_nacfb.core.batch.common import BatchUnsupported, uniform
 from auv_nacfb.core.batch.disturbance import BatchDisturbance
 from auv_nacfb.core.batch.plant import plant_step, rates, stack_constants
 from auv_nacfb.core.disturbance import DisturbanceParams, GaussMarkov
-from auv_nacfb.core.paths import HelixPath, LinePath, SpiralPath, WaypointPath
+from auv_nacfb.core.paths import HelixPath, LinePath, Path, SpiralPath, WaypointPath
 
 #: The Pettersen & Egeland vehicle of config/vehicle.yaml (the project's default plant).
 BASE_VEHICLE = vehicle.VehicleParams(
@@ -33,6 +33,8 @@ BASE_VEHICLE = vehicle.VehicleParams(
 PLANT_STEP_TOLERANCE = 1e-12
 #: Guidance values: one atan2 / sin / cos ulp each, relative to max(1, |value|).
 GUIDANCE_TOLERANCE = 1e-12
+#: Row of psi_e in PathErrors.
+PSI_E = guidance.PathErrors._fields.index('psi_e')
 DT = 0.05  # s, the paper scenario's control period (config/paper_spiral.yaml sim.dt)
 
 
@@ -57,6 +59,24 @@ def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
     x[6:8] = rng.uniform(-0.4, 0.4, (2, n))
     x[8:10] = rng.uniform(-0.3, 0.3, (2, n))
     return x
+
+
+def angle_difference(a: np.ndarray, b: np.ndarray) -> float:
+    """Return max |a - b| of angles, wrapped (-pi and pi are the same course)."""
+    return float(np.max(np.abs(np.remainder(np.asarray(a) - b + math.pi, 2.0 * math.pi)
+                               - math.pi)))
+
+
+def errors_difference(batch: np.ndarray, scalar: np.ndarray) -> float:
+    """Return :func:`scaled_difference` of (13, N) path errors, psi_e as an angle.
+
+    psi_e is wrapped to [-pi, pi): where psi - psi_F is within an ulp of an odd multiple of
+    pi, the ulp of numpy's arctan2 in psi_F can put it at -pi in one and just under pi in
+    the other, the same course.
+    """
+    rows = [row for row in range(batch.shape[0]) if row != PSI_E]
+    return max(scaled_difference(batch[rows], scalar[rows]),
+               angle_difference(batch[PSI_E], scalar[PSI_E]))
 
 
 def scaled_difference(a: np.ndarray, b: np.ndarray) -> float:
@@ -250,3 +270,244 @@ def test_batch_disturbance_of_short_runs(n_steps):
     for i, p in enumerate(params):
         alone = GaussMarkov(p, DT).sequence(np.random.default_rng(5 + i), n_steps)
         assert (got[:, :, i] == alone).all()
+
+
+# --- guidance -----------------------------------------------------------------------------
+
+#: Edge values of wrap_angle: the wrap points, signed zeros, large multiples of pi, their
+#: neighbours, non-finite values.
+WRAP_EDGES = [0.0, -0.0, math.pi, -math.pi, 2.0 * math.pi, -2.0 * math.pi, 3.0 * math.pi,
+              -3.0 * math.pi, math.nextafter(math.pi, 0.0), math.nextafter(-math.pi, 0.0),
+              math.nextafter(math.pi, 4.0), math.nextafter(-math.pi, -4.0), 1e-300, -1e-300,
+              1e6 * math.pi, -1e6 * math.pi, 1e6 * math.pi + 1e-9, 12345.678, -98765.4321,
+              2.0 ** 60, -(2.0 ** 60), 1e300, -1e300, math.inf, -math.inf, math.nan]
+
+
+def test_wrap_angle_equals_the_scalar_float_modulo_bit_for_bit():
+    angles = np.array(WRAP_EDGES + list(np.random.default_rng(8).uniform(-1e4, 1e4, 200)))
+    batch = batch_guidance.wrap_angle(angles)
+    for angle, got in zip(angles.tolist(), batch.tolist(), strict=True):
+        want = guidance.wrap_angle(angle)
+        if math.isnan(want):
+            assert math.isnan(got), angle
+        else:
+            assert got == want and math.copysign(1.0, got) == math.copysign(1.0, want), angle
+    # the range [-pi, pi): pi itself wraps to -pi (both), -pi stays
+    assert batch[2] == -math.pi and batch[3] == -math.pi
+
+
+def test_np_remainder_is_python_float_modulo():
+    values = np.array(WRAP_EDGES + [-1.0, 1.0, -7.5, 7.5])
+    for divisor in (2.0 * math.pi, 1.0, -2.0 * math.pi, 0.1):
+        with np.errstate(invalid='ignore'):
+            got = np.remainder(values, divisor)
+        for value, mod in zip(values.tolist(), got.tolist(), strict=True):
+            want = value % divisor
+            assert (math.isnan(want) and math.isnan(mod)) or (
+                mod == want and math.copysign(1.0, mod) == math.copysign(1.0, want))
+
+
+#: The default waypoint path of core/paths.py: a descending S-curve, m.
+S_CURVE = [0.0, 0.0, 5.0, 50.0, 0.0, 10.0, 100.0, 50.0, 15.0, 150.0, 50.0, 20.0]
+
+
+def paths() -> dict[str, object]:
+    """Return one or two paths of every kind, a vertical line and every spline boundary."""
+    return {
+        'spiral': SpiralPath(),
+        'spiral_port': SpiralPath(radius=20.0, angular_rate=-0.3, depth_rate=0.5,
+                                  depth_offset=3.0, centre_x=4.0, centre_y=-7.0),
+        'helix': HelixPath(),
+        'helix_port': HelixPath(centre=(10.0, -5.0, 2.0), radius=30.0, pitch=12.0,
+                                direction='port', start_angle=1.0),
+        'line': LinePath(start=(1.0, 2.0, 3.0), direction=(3.0, -4.0, 1.0)),
+        'line_vertical': LinePath(start=(0.0, 0.0, 0.0), direction=(0.0, 0.0, 1.0)),
+        'waypoints': WaypointPath(S_CURVE),
+        'waypoints_clamped': WaypointPath(S_CURVE, boundary='clamped'),
+        'waypoints_not_a_knot': WaypointPath([0.0, 0.0, 0.0, 10.0, 5.0, 2.0, 20.0, 0.0, 4.0,
+                                              30.0, -5.0, 2.0, 40.0, 0.0, 0.0],
+                                             boundary='not-a-knot'),
+    }
+
+
+def parameters(path, n_random: int = 40) -> np.ndarray:
+    """Return path parameters: random ones, and for finite ends the clamps around them."""
+    rng = np.random.default_rng(21)
+    if math.isfinite(path.s_max):
+        lo, hi = path.s_min, path.s_max
+        knots = list(path.knots)
+        extra = [lo - 5.0, lo - 1e-12, -0.0, lo, math.nextafter(lo, 1.0), hi,
+                 math.nextafter(hi, 0.0), hi + 1e-12, hi + 3.0, *knots,
+                 *(math.nextafter(k, math.inf) for k in knots)]
+        return np.array(extra + list(rng.uniform(lo, hi, n_random)))
+    if math.isfinite(path.s_min):
+        extra = [path.s_min - 2.0, -0.0, path.s_min, math.nextafter(path.s_min, 1.0), 1e4]
+        return np.array(extra + list(rng.uniform(0.0, 300.0, n_random)))
+    return np.array([-1e4, -0.0, 0.0, 1e4] + list(rng.uniform(-300.0, 300.0, n_random)))
+
+
+def states_near(path, varpi: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Return (10, N) states a few metres from p(varpi), yaw around the course +- pi."""
+    n = varpi.size
+    x = random_states(rng, n)
+    points = np.array([path.derivatives(float(s))[0] for s in varpi]).T
+    x[0:3] = points + rng.uniform(-5.0, 5.0, (3, n))
+    course = np.array([math.atan2(path.derivatives(float(s))[1][1],
+                                  path.derivatives(float(s))[1][0]) for s in varpi])
+    # psi - psi_F at and around the wrap points -pi, pi, and many turns away
+    offsets = np.array([math.pi, -math.pi, 3.0 * math.pi, -5.0 * math.pi, 0.0, 1e-9])
+    x[4] = course + np.resize(offsets, n) + np.where(np.arange(n) % 7 == 6,
+                                                     rng.uniform(-9.0, 9.0, n), 0.0)
+    return x
+
+
+def scalar_errors(path, varpi, x, u_r, compensation=None):
+    """Return guidance.path_errors of every run as (13, N), NaN rows where it raises."""
+    rows = []
+    u_r = np.broadcast_to(u_r, varpi.shape)
+    for i in range(varpi.size):
+        comp = None if compensation is None else (compensation[0][i], compensation[1][i])
+        try:
+            rows.append(list(guidance.path_errors(path, float(varpi[i]), x[:, i].tolist(),
+                                                  float(u_r[i]), comp)))
+        except ZeroDivisionError:   # a zero tangent (clamped spline end), P moving
+            rows.append([math.nan] * 13)
+    return np.array(rows).T
+
+
+@pytest.mark.parametrize('name', list(paths()))
+def test_path_derivatives_match_the_scalar_path(name):
+    path = paths()[name]
+    varpi = parameters(path)
+    batch = batch_guidance.path_derivatives(path, varpi)
+    scalar = [path.derivatives(float(s)) for s in varpi]
+    for group in range(3):
+        for axis in range(3):
+            got = batch[group][axis]
+            assert got.shape == varpi.shape
+            want = np.array([d[group][axis] for d in scalar])
+            assert scaled_difference(got, want) <= GUIDANCE_TOLERANCE, (group, axis)
+
+
+@pytest.mark.parametrize('name', list(paths()))
+@pytest.mark.parametrize('speed', ['forward', 'per_run'])
+def test_path_errors_match_the_scalar_guidance(name, speed):
+    path = paths()[name]
+    rng = np.random.default_rng(len(name))
+    varpi = parameters(path)
+    x = states_near(path, varpi, rng)
+    u_r = 1.5 if speed == 'forward' else rng.choice([-1.0, 0.0, 0.7, 2.0], varpi.size)
+    with np.errstate(all='ignore'):
+        batch = np.array([np.broadcast_to(v, varpi.shape)
+                          for v in batch_guidance.path_errors(path, varpi, x, u_r)])
+    scalar = scalar_errors(path, varpi, x, u_r)
+    raised = np.isnan(scalar[0])
+    assert errors_difference(batch[:, ~raised], scalar[:, ~raised]) <= GUIDANCE_TOLERANCE
+    # where the scalar code divides by zero (P moving on a zero tangent) the lane is inf/NaN
+    assert not np.isfinite(batch[9, raised]).any()
+
+
+def test_path_errors_with_compensation_carry_the_angles():
+    path = SpiralPath()
+    varpi = np.linspace(-3.0, 3.0, 6)
+    x = states_near(path, varpi, np.random.default_rng(4))
+    alpha = np.linspace(-0.1, 0.1, 6)
+    beta = np.linspace(0.05, -0.05, 6)
+    batch = batch_guidance.path_errors(path, varpi, x, 1.5, (alpha, beta))
+    scalar = scalar_errors(path, varpi, x, 1.5, (alpha, beta))
+    assert errors_difference(np.array(batch), scalar) <= GUIDANCE_TOLERANCE
+    assert batch_guidance.path_errors(path, varpi, x, 1.5).alpha_comp == 0.0
+
+
+@pytest.mark.parametrize('name', list(paths()))
+def test_advance_parameter_matches_the_scalar_law(name):
+    path = paths()[name]
+    rng = np.random.default_rng(3)
+    varpi = parameters(path)
+    if math.isfinite(path.s_max):   # a step from just before the end crosses it: clamp
+        varpi = np.append(varpi, [path.s_max - 1e-3, path.s_max - 0.05, path.s_min + 1e-3])
+    u_r = rng.choice([-1.5, -0.2, 0.0, 0.9, 1.5, 3.0], varpi.size)
+    for dt, speed in ((DT, 1.5), (DT, u_r), (0.5, u_r)):
+        speeds = np.broadcast_to(speed, varpi.shape)
+        scalar = []
+        for s, v in zip(varpi.tolist(), speeds.tolist(), strict=True):
+            try:
+                scalar.append(guidance.advance_parameter(path, s, v, dt))
+            except ZeroDivisionError:
+                scalar.append(math.nan)
+        scalar = np.array(scalar)
+        with np.errstate(all='ignore'):
+            batch = batch_guidance.advance_parameter(path, varpi, speed, dt)
+        ok = ~np.isnan(scalar)
+        assert scaled_difference(batch[ok], scalar[ok]) <= GUIDANCE_TOLERANCE
+        assert (batch[ok] >= path.s_min).all() and (batch[ok] <= path.s_max).all()
+        if math.isfinite(path.s_max):
+            assert (batch[ok] == path.s_max).any()   # the clamp at the end was exercised
+
+
+def guidance_differences() -> dict[str, tuple[float, bool]]:
+    """Return, per path kind, the largest path_errors difference and whether it is 0."""
+    out = {}
+    for name, path in paths().items():
+        varpi = parameters(path)
+        x = states_near(path, varpi, np.random.default_rng(1))
+        with np.errstate(all='ignore'):
+            batch = np.array([np.broadcast_to(v, varpi.shape)
+                              for v in batch_guidance.path_errors(path, varpi, x, 1.5)])
+            scalar = scalar_errors(path, varpi, x, 1.5)
+        ok = ~np.isnan(scalar[0])
+        difference = errors_difference(batch[:, ok], scalar[:, ok])
+        out[name] = (difference, difference == 0.0)
+    return out
+
+
+def test_report_guidance_differences():
+    differences = guidance_differences()
+    print()
+    for name, (difference, exact) in differences.items():
+        print(f'path_errors {name}: max difference {difference:.3e}, bit-identical {exact}')
+    assert max(d for d, _ in differences.values()) <= GUIDANCE_TOLERANCE
+
+
+def test_a_nan_lane_does_not_change_the_other_lanes_of_the_guidance():
+    for path in paths().values():
+        varpi = np.linspace(0.5, 20.0, 6)
+        x = states_near(path, varpi, np.random.default_rng(6))
+        dirty_x, dirty_varpi = x.copy(), varpi.copy()
+        dirty_x[:, 1] = np.nan
+        dirty_varpi[3] = np.nan
+        dirty_x[4, 4] = np.inf
+        with np.errstate(all='ignore'):
+            clean = np.array(batch_guidance.path_errors(path, varpi, x, 1.5)[:11])
+            dirty = np.array(batch_guidance.path_errors(path, dirty_varpi, dirty_x, 1.5)[:11])
+            moved = batch_guidance.advance_parameter(path, varpi, 1.5, DT)
+            dirty_moved = batch_guidance.advance_parameter(path, dirty_varpi, 1.5, DT)
+        others = [0, 2, 5]
+        np.testing.assert_array_equal(dirty[:, others], clean[:, others])
+        np.testing.assert_array_equal(dirty_moved[[0, 1, 2, 4, 5]], moved[[0, 1, 2, 4, 5]])
+        assert np.isnan(dirty_moved[3])
+
+
+class _Parabola(Path):
+    """A path kind core/batch does not know: z = s^2 over a line."""
+
+    kind = 'parabola'
+    s_min = -math.inf
+    s_max = math.inf
+
+    def derivatives(self, s):
+        return (s, 0.0, s * s), (1.0, 0.0, 2.0 * s), (0.0, 0.0, 2.0)
+
+    def sample(self, s):
+        return np.column_stack([s, 0.0 * s, s * s])
+
+    def to_config(self):
+        return {'type': self.kind}
+
+
+def test_an_unknown_path_kind_is_not_batched():
+    """A path class outside core/paths.py's four raises BatchUnsupported naming path.type."""
+    with pytest.raises(BatchUnsupported, match='path.type = parabola is not batched'):
+        batch_guidance.path_errors(_Parabola(), np.zeros(2), np.zeros((10, 2)), 1.0)
+    with pytest.raises(BatchUnsupported, match='parabola'):
+        batch_guidance.advance_parameter(_Parabola(), np.zeros(2), 1.0, DT)
