@@ -93,6 +93,7 @@ def scaled_difference(a: np.ndarray, b: np.ndarray) -> float:
 # --- common -------------------------------------------------------------------------------
 
 def test_uniform_returns_a_float_only_when_every_value_is_bit_identical():
+    """The uniform rule: a float for N equal values (bit for bit), else an (N,) float64 copy."""
     assert uniform([2.5, 2.5, 2.5]) == 2.5 and isinstance(uniform([2.5, 2.5]), float)
     mixed = uniform([1.0, 2.0, 1.0])
     assert isinstance(mixed, np.ndarray) and mixed.dtype == np.float64
@@ -103,6 +104,7 @@ def test_uniform_returns_a_float_only_when_every_value_is_bit_identical():
 
 
 def test_batch_unsupported_is_a_value_error():
+    """BatchUnsupported is a ValueError carrying its one-line reason."""
     with pytest.raises(ValueError, match='is not batched'):
         raise BatchUnsupported('controller.nacfb.adaptation = composite is not batched')
 
@@ -110,6 +112,7 @@ def test_batch_unsupported_is_a_value_error():
 # --- plant --------------------------------------------------------------------------------
 
 def test_stack_constants_keeps_the_order_of_rate_constants():
+    """Entry i of stack_constants is rate_constants(vehicle)[i] of every run."""
     fleet = vehicles(5)
     constants = stack_constants(fleet)
     scalar = [vehicle.rate_constants(v) for v in fleet]
@@ -123,6 +126,7 @@ def test_stack_constants_keeps_the_order_of_rate_constants():
 
 
 def test_rates_match_the_scalar_rates():
+    """Batched rates equal vehicle.rates of each run (different vehicles, states, inputs)."""
     rng = np.random.default_rng(5)
     fleet = vehicles(6)
     x = random_states(rng, 6)
@@ -166,6 +170,7 @@ def plant_comparison(n_runs: int = 6, n_steps: int = 400, seed: int = 11) -> dic
 
 
 def test_plant_step_matches_the_scalar_step_at_every_step():
+    """Every RK4 step of 6 different runs equals vehicle.plant_step within a few ulp."""
     result = plant_comparison()
     print(f"\nplant_step: max per-step difference {result['per_step']:.3e} (relative to "
           f"max(1, |x|)); {result['exact_steps']} of {result['n_steps']} steps bit-identical; "
@@ -175,6 +180,7 @@ def test_plant_step_matches_the_scalar_step_at_every_step():
 
 
 def test_plant_step_returns_a_new_contiguous_array():
+    """plant_step leaves x alone and returns a new C-contiguous (10, N) array."""
     x = random_states(np.random.default_rng(2), 5)
     before = x.copy()
     out = plant_step(x, np.zeros((3, 5)), np.zeros((5, 5)), stack_constants(vehicles(5)), DT)
@@ -183,6 +189,7 @@ def test_plant_step_returns_a_new_contiguous_array():
 
 
 def test_a_nan_lane_does_not_change_the_other_lanes_of_the_plant():
+    """NaN, inf, theta = pi/2 in some lanes leave the others bit for bit unchanged."""
     rng = np.random.default_rng(3)
     n = 7
     constants = stack_constants(vehicles(n))
@@ -222,6 +229,7 @@ def disturbance_params(n: int) -> list[DisturbanceParams]:
 
 @pytest.mark.parametrize('chunks', [(1, 1, 5, 7, 1000), (3, 333, 64), (999,), (2, 2, 2, 2)])
 def test_a_generator_drawn_in_chunks_gives_the_numbers_of_one_draw(chunks):
+    """standard_normal drawn in consecutive (rows, 5) chunks equals one big draw."""
     whole = np.random.default_rng(42).standard_normal((sum(chunks), 5))
     rng = np.random.default_rng(42)
     pieces = np.concatenate([rng.standard_normal((rows, 5)) for rows in chunks])
@@ -231,6 +239,7 @@ def test_a_generator_drawn_in_chunks_gives_the_numbers_of_one_draw(chunks):
 @pytest.mark.parametrize('blocks', [(1000,), (1, 1, 1, 997), (7, 13, 250, 333, 397),
                                     (333, 333, 333, 1), (600, 600), (1, 999, 50)])
 def test_batch_disturbance_equals_each_run_alone_bit_for_bit(blocks):
+    """Blocks of any size, crossing the end too, equal each run alone (==)."""
     n_steps = 1000
     params = disturbance_params(6)
     seeds = [3, 3, 17, 2024, 0, 123456789]   # two runs share a seed, with other params
@@ -252,6 +261,7 @@ def test_batch_disturbance_equals_each_run_alone_bit_for_bit(blocks):
 
 
 def test_batch_disturbance_restarts_at_zero_and_refuses_a_gap():
+    """A block at 0 draws again from the seeds; a gap between blocks is an error."""
     batch = BatchDisturbance(disturbance_params(3), [1, 2, 3], DT, 50)
     first = batch.block(0, 20)
     with pytest.raises(ValueError, match='start must continue'):
@@ -265,6 +275,7 @@ def test_batch_disturbance_restarts_at_zero_and_refuses_a_gap():
 
 @pytest.mark.parametrize('n_steps', [0, 1, 2])
 def test_batch_disturbance_of_short_runs(n_steps):
+    """Runs of 0, 1 and 2 steps give the scalar sequence (no draws below 2 steps)."""
     params = disturbance_params(3)
     got = BatchDisturbance(params, [5, 6, 7], DT, n_steps).block(0, 4)
     for i, p in enumerate(params):
@@ -284,6 +295,7 @@ WRAP_EDGES = [0.0, -0.0, math.pi, -math.pi, 2.0 * math.pi, -2.0 * math.pi, 3.0 *
 
 
 def test_wrap_angle_equals_the_scalar_float_modulo_bit_for_bit():
+    """wrap_angle equals the scalar one at the edges (+-pi, big multiples, zeros)."""
     angles = np.array(WRAP_EDGES + list(np.random.default_rng(8).uniform(-1e4, 1e4, 200)))
     batch = batch_guidance.wrap_angle(angles)
     for angle, got in zip(angles.tolist(), batch.tolist(), strict=True):
@@ -297,6 +309,7 @@ def test_wrap_angle_equals_the_scalar_float_modulo_bit_for_bit():
 
 
 def test_np_remainder_is_python_float_modulo():
+    """np.remainder equals Python float % incl. the sign of zero, for both divisor signs."""
     values = np.array(WRAP_EDGES + [-1.0, 1.0, -7.5, 7.5])
     for divisor in (2.0 * math.pi, 1.0, -2.0 * math.pi, 0.1):
         with np.errstate(invalid='ignore'):
@@ -377,6 +390,7 @@ def scalar_errors(path, varpi, x, u_r, compensation=None):
 
 @pytest.mark.parametrize('name', list(paths()))
 def test_path_derivatives_match_the_scalar_path(name):
+    """path_derivatives equals path.derivatives of every kind, incl. the waypoint clamps."""
     path = paths()[name]
     varpi = parameters(path)
     batch = batch_guidance.path_derivatives(path, varpi)
@@ -392,6 +406,7 @@ def test_path_derivatives_match_the_scalar_path(name):
 @pytest.mark.parametrize('name', list(paths()))
 @pytest.mark.parametrize('speed', ['forward', 'per_run'])
 def test_path_errors_match_the_scalar_guidance(name, speed):
+    """path_errors equals the scalar one, every path kind, P before, at and past the ends."""
     path = paths()[name]
     rng = np.random.default_rng(len(name))
     varpi = parameters(path)
@@ -408,6 +423,7 @@ def test_path_errors_match_the_scalar_guidance(name, speed):
 
 
 def test_path_errors_with_compensation_carry_the_angles():
+    """The compensation angles pass through per run; without them they are 0.0."""
     path = SpiralPath()
     varpi = np.linspace(-3.0, 3.0, 6)
     x = states_near(path, varpi, np.random.default_rng(4))
@@ -421,6 +437,7 @@ def test_path_errors_with_compensation_carry_the_angles():
 
 @pytest.mark.parametrize('name', list(paths()))
 def test_advance_parameter_matches_the_scalar_law(name):
+    """advance_parameter equals the scalar RK4 law, incl. the clamp at s_min / s_max."""
     path = paths()[name]
     rng = np.random.default_rng(3)
     varpi = parameters(path)
@@ -462,6 +479,7 @@ def guidance_differences() -> dict[str, tuple[float, bool]]:
 
 
 def test_report_guidance_differences():
+    """Print the largest path_errors difference per path kind (held to the tolerance)."""
     differences = guidance_differences()
     print()
     for name, (difference, exact) in differences.items():
@@ -470,6 +488,7 @@ def test_report_guidance_differences():
 
 
 def test_a_nan_lane_does_not_change_the_other_lanes_of_the_guidance():
+    """NaN / inf in a lane of x or varpi leave the other lanes bit for bit unchanged."""
     for path in paths().values():
         varpi = np.linspace(0.5, 20.0, 6)
         x = states_near(path, varpi, np.random.default_rng(6))
@@ -511,3 +530,93 @@ def test_an_unknown_path_kind_is_not_batched():
         batch_guidance.path_errors(_Parabola(), np.zeros(2), np.zeros((10, 2)), 1.0)
     with pytest.raises(BatchUnsupported, match='parabola'):
         batch_guidance.advance_parameter(_Parabola(), np.zeros(2), 1.0, DT)
+
+
+# --- crab compensation --------------------------------------------------------------------
+
+def sideslip_laws(mode: str, filter_time: float) -> list[guidance.SideslipLaw]:
+    """Return 5 laws of one mode with different speeds, limits, gains, sigmas, filters."""
+    return [guidance.SideslipLaw(mode, min_speed=0.3 + 0.2 * i, limit=0.05 + 0.05 * i,
+                                 gain=(0.002 * (i + 1), 0.003 * (i + 1)),
+                                 sigma=(0.1 + 0.1 * i, 0.2 + 0.05 * i),
+                                 filter_time=filter_time * (1.0 + i)) for i in range(5)]
+
+
+@pytest.mark.parametrize('mode, filter_time', [('measured', 0.0), ('measured', 2.0),
+                                               ('integral', 0.0)])
+def test_batch_sideslip_law_matches_the_scalar_law(mode, filter_time):
+    """Measured (filtered or not) and integral laws equal SideslipLaw over 200 steps."""
+    laws = sideslip_laws(mode, filter_time)
+    batch = batch_guidance.BatchSideslipLaw(laws)
+    rng = np.random.default_rng(9)
+    x = random_states(rng, 5)
+    x[5, 0] = 0.0   # below min_speed: the divisor is min_speed
+    estimate = batch.initial_estimate(x)
+    scalar = [law.initial_estimate(x[:, i].tolist()) for i, law in enumerate(laws)]
+    worst = 0.0
+    for _ in range(200):
+        x = random_states(rng, 5)
+        fields = rng.uniform(-20.0, 20.0, (11, 5))
+        fields[9] = rng.uniform(0.0, 2.0, 5)   # u_r
+        err = batch_guidance.BatchPathErrors(*fields)
+        angles = batch.angles(x, estimate)
+        want = [law.angles(x[:, i].tolist(), scalar[i]) for i, law in enumerate(laws)]
+        worst = max(worst, scaled_difference(np.array(angles), np.array(want).T))
+        estimate = batch.advance(estimate, x, err, DT)
+        scalar = [law.advance(scalar[i], x[:, i].tolist(),
+                              guidance.PathErrors(*fields[:, i].tolist()), DT)
+                  for i, law in enumerate(laws)]
+        worst = max(worst, scaled_difference(np.array(estimate), np.array(scalar).T))
+    assert worst <= GUIDANCE_TOLERANCE
+    limits = np.array([law.limit for law in laws])
+    assert (np.abs(np.array(estimate)) <= limits).all()
+
+
+def test_batch_sideslip_law_refuses_what_it_does_not_batch():
+    """Mixed modes, mixed filtered / unfiltered and mode none raise BatchUnsupported."""
+    with pytest.raises(BatchUnsupported, match='guidance.sideslip_compensation differs'):
+        batch_guidance.BatchSideslipLaw(sideslip_laws('measured', 0.0)
+                                        + sideslip_laws('integral', 0.0))
+    with pytest.raises(BatchUnsupported, match='sideslip_filter_time'):
+        batch_guidance.BatchSideslipLaw(sideslip_laws('measured', 0.0)
+                                        + sideslip_laws('measured', 1.0))
+    with pytest.raises(BatchUnsupported, match='sideslip_compensation = none'):
+        batch_guidance.BatchSideslipLaw(sideslip_laws('none', 0.0))
+
+
+# --- speed (a measurement, not a test: run it by hand) ------------------------------------
+
+def measure_speed(sizes: tuple[int, ...] = (100, 500, 1000), repeats: int = 5) -> dict:
+    r"""Return and print us per run-step of plant_step and path_errors (paper spiral).
+
+    The issue's figure for the plant RK4 on (N, 10): 1.6 us at N = 100, 0.67 at N = 1000.
+    Run::
+
+        PYTHONPATH=$PWD python -c 'import sys; sys.path.insert(0, "test"); \\
+            import test_batch_plant as t; t.measure_speed()'
+
+    Each figure is the best of ``repeats`` timings of 200 calls (the machine is shared).
+    """
+    figures = {}
+    path = SpiralPath()
+    for n in sizes:
+        rng = np.random.default_rng(n)
+        constants = stack_constants(vehicles(n))
+        x = random_states(rng, n)
+        tau = list(rng.uniform(-100.0, 100.0, (3, n)))
+        d = list(rng.uniform(-10.0, 10.0, (5, n)))
+        varpi = rng.uniform(0.0, 5.0, n)
+        calls = 200
+        for name, function, arguments in (
+                ('plant_step', plant_step, (x, tau, d, constants, DT)),
+                ('path_errors', batch_guidance.path_errors, (path, varpi, x, 1.5)),
+                ('advance_parameter', batch_guidance.advance_parameter, (path, varpi, 1.5, DT))):
+            best = math.inf
+            for _ in range(repeats):
+                start = time.perf_counter()
+                for _ in range(calls):
+                    function(*arguments)
+                best = min(best, time.perf_counter() - start)
+            figures[name, n] = best / calls / n * 1e6
+            print(f'{name:18s} N = {n:5d}: {figures[name, n]:.3f} us per run-step')
+    return figures

@@ -281,12 +281,12 @@ def path_errors(path: Path, varpi: np.ndarray, x: np.ndarray, u_r: PerRun,
 
 # --- crab compensation (docs/derivation.md A5) --------------------------------------------
 
-def _same(laws: Sequence[SideslipLaw], name: str) -> object:
+def _same(laws: Sequence[SideslipLaw], name: str, parameter: str) -> object:
     """Return the structural option ``name`` shared by all laws, else BatchUnsupported."""
     values = {getattr(law, name) for law in laws}
     if len(values) != 1:
-        raise BatchUnsupported(f'guidance.sideslip_{name} differs between the runs '
-                               f'({sorted(map(str, values))}): one batch needs one value')
+        raise BatchUnsupported(f'{parameter} differs between the runs of a batch '
+                               f'({", ".join(sorted(map(str, values)))})')
     return values.pop()
 
 
@@ -307,14 +307,14 @@ class BatchSideslipLaw:
     def __init__(self, laws: Sequence[SideslipLaw]) -> None:
         if len(laws) == 0:
             raise ValueError('laws must hold at least one SideslipLaw')
-        self.mode = _same(laws, 'mode')
+        self.mode = _same(laws, 'mode', 'guidance.sideslip_compensation')
         if self.mode not in ('measured', 'integral'):
             raise BatchUnsupported(f'guidance.sideslip_compensation = {self.mode} is not '
                                    'batched (none is no law)')
         filtered = {law.filter_time != 0.0 for law in laws}
         if self.mode == 'measured' and len(filtered) != 1:
-            raise BatchUnsupported('guidance.sideslip_filter_time is 0 for some runs and not '
-                                   'for others: one batch needs one kind')
+            raise BatchUnsupported('guidance.sideslip_filter_time is 0 in some runs of a batch '
+                                   'and not in others')
         self.filtered = filtered.pop()
         self.n_runs = len(laws)
         self.min_speed = uniform([law.min_speed for law in laws])
