@@ -94,10 +94,12 @@ class BatchDisturbance:
             first = 1
         rows = end - first   # normals n[first - 1 .. end - 2]
         if rows > 0:
-            noise = np.zeros((rows, N_DISTURBANCE, self.n_runs))
+            # each run's normals contiguous (its draw of (rows, 5), flat), then one transpose
+            per_run = np.zeros((self.n_runs, rows * N_DISTURBANCE))
             for i, rng in enumerate(self._rngs):
                 if rng is not None:
-                    noise[:, :, i] = rng.standard_normal((rows, N_DISTURBANCE))
+                    rng.standard_normal(out=per_run[i])
+            noise = per_run.T.reshape(rows, N_DISTURBANCE, self.n_runs)
             a, b = self._a, self._b
             value = self._value
             for j in range(rows):   # d[k+1] = a d[k] + b n[k] (GaussMarkov.sequence)
