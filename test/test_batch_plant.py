@@ -620,3 +620,48 @@ def measure_speed(sizes: tuple[int, ...] = (100, 500, 1000), repeats: int = 5) -
             figures[name, n] = best / calls / n * 1e6
             print(f'{name:18s} N = {n:5d}: {figures[name, n]:.3f} us per run-step')
     return figures
+
+
+# --- against whole closed-loop runs -------------------------------------------------------
+
+def closed_loop_runs():
+    """Return 4 short scalar runs (closed_loop.run) differing in seed, start, path, speed."""
+    from auv_nacfb.config import resolve_config
+    from auv_nacfb.core import closed_loop
+    from auv_nacfb.core.scenario import Scenario
+    common = ['sim.duration=20', 'controller.type=nacfb']
+    variants = [['sim.seed=1'], ['sim.seed=7', 'guidance.reference_speed=1.2'],
+                ['sim.seed=3', 'disturbance.time_constant=[3.0, 4.0, 5.0, 6.0, 7.0]'],
+                ['sim.seed=11', 'disturbance.gain=[20.0, 15.0, 10.0, 5.0, 2.0]']]
+    scenarios = [Scenario.from_config(resolve_config([], common + v)) for v in variants]
+    return scenarios, [closed_loop.run(sc).log for sc in scenarios]
+
+
+def test_batch_plant_disturbance_and_guidance_replay_closed_loop_runs():
+    """Driven by the logged applied tau, 4 runs' states, d and errors match closed_loop.run."""
+    scenarios, logs = closed_loop_runs()
+    n = min(log.n for log in logs)
+    sim = scenarios[0].sim
+    constants = stack_constants([sc.vehicle for sc in scenarios])
+    disturbance = BatchDisturbance([sc.disturbance for sc in scenarios],
+                                   [sc.sim.seed for sc in scenarios], sim.dt, sim.n_steps)
+    d_all = np.concatenate([disturbance.block(start, 97) for start in range(0, n, 97)])[:n]
+    path = scenarios[0].path
+    u_r = uniform([sc.guidance.reference_speed for sc in scenarios])
+    x = np.ascontiguousarray(np.array([log.state[0] for log in logs]).T)
+    varpi = np.array([sc.initial_path_parameter() for sc in scenarios])
+    worst_state = worst_errors = 0.0
+    for k in range(n):
+        for i, log in enumerate(logs):
+            assert (d_all[k, :, i] == log.disturbance[k]).all(), (k, i)
+        want_x = np.array([log.state[k] for log in logs]).T
+        worst_state = max(worst_state, float(np.max(np.abs(x - want_x))))
+        err = np.array(batch_guidance.path_errors(path, varpi, x, u_r)[:11])
+        want_err = np.array([log.path_error[k][:11] for log in logs]).T
+        worst_errors = max(worst_errors, errors_difference(err, want_err))
+        applied = np.array([log.tau_applied[k] for log in logs]).T
+        x = plant_step(x, applied, d_all[k], constants, sim.dt)
+        varpi = batch_guidance.advance_parameter(path, varpi, u_r, sim.dt)
+    print(f'\nreplay of {len(logs)} closed-loop runs, {n} steps: max state difference '
+          f'{worst_state:.3e} m, path errors {worst_errors:.3e}')
+    assert worst_state <= 1e-9 and worst_errors <= 1e-9
