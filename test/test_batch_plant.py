@@ -530,6 +530,10 @@ def test_an_unknown_path_kind_is_not_batched():
         batch_guidance.path_errors(_Parabola(), np.zeros(2), np.zeros((10, 2)), 1.0)
     with pytest.raises(BatchUnsupported, match='parabola'):
         batch_guidance.advance_parameter(_Parabola(), np.zeros(2), 1.0, DT)
+    with pytest.raises(BatchUnsupported, match='parabola'):
+        batch_guidance.check_path(_Parabola())
+    for path in paths().values():
+        batch_guidance.check_path(path)   # the four kinds are batched
 
 
 # --- crab compensation --------------------------------------------------------------------

@@ -5,6 +5,8 @@ A transcription of :func:`auv_nacfb.core.vehicle.rates` and
 rows instead of floats, so that every +, -, *, / and abs gives the scalar run's IEEE double.
 The only difference is ``np.cos`` / ``np.sin`` (numpy's SIMD kernels, about 1 ulp from libm's
 ``math.cos`` / ``math.sin``; the same value for an element wherever it sits in the batch).
+On this machine (numpy 2.4.6) they agreed: test/test_batch_plant.py found every step of 6
+different runs, and 4 replayed ``closed_loop.run`` runs, bit-identical.
 
 Where the scalar code applies one expression to u, v, w, q, r in turn (the damping f_k of
 eq 48, the RK4 stages and sums), the batch applies it once to the (5, N) or (7, N) block of
