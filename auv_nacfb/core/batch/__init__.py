@@ -1,0 +1,1 @@
+"""The batched engine: N independent runs of one scenario structure stepped together."""
