@@ -21,15 +21,18 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from auv_nacfb.core.batch.backstepping import BatchBacksteppingController
 from auv_nacfb.core.batch.base import BatchController
 from auv_nacfb.core.batch.common import BatchUnsupported
 from auv_nacfb.core.batch.nacfb import BatchNacfbController
+from auv_nacfb.core.batch.smc import BatchSmcController
 from auv_nacfb.core.controllers.base import Controller
 
 #: Batched controllers by name (``controller.type``).
 REGISTRY: dict[str, type[BatchController]] = {
     'nacfb': BatchNacfbController,
-    # 'smc' and 'backstepping' (core/batch/smc.py, backstepping.py): helper bsmc
+    'smc': BatchSmcController,
+    'backstepping': BatchBacksteppingController,
 }
 
 
