@@ -140,6 +140,10 @@ def test_each_run_of_a_batch_replays_its_scalar_run(kind, batch):
     assert np.max(np.abs(logs[0].tau_cmd[:n] - logs[1].tau_cmd[:n])) > 1.0
     if batch == 'helix':   # the crab compensation was on and non-zero
         assert np.max(np.abs(logs[0].path_error[:n, 11:13])) > 1e-3
+    if (kind, batch) == ('smc', 'spiral'):   # the conditional integration acted
+        tau_u, hi = logs[0].tau_cmd[:n, 0], scenarios[0].vehicle.tau_max[0]
+        u_t = logs[0].state[:n, 5] - logs[0].telemetry[:n, bc.telemetry_labels.index('u_cf')]
+        assert np.sum(((tau_u > hi) & (u_t < 0.0)) | ((tau_u < -hi) & (u_t > 0.0))) > 0
 
 
 @pytest.mark.parametrize('kind', ['backstepping', 'smc'])
