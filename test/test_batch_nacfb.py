@@ -71,3 +71,98 @@ def test_the_batched_filter_is_the_scalar_filter_bit_for_bit(rate_limited):
     for i in range(n_runs):
         assert [state[0][:, i].tolist(), state[1][:, i].tolist()] == [
             list(col) for col in zip(*scalar[i], strict=True)]
+
+
+# --- NACFB: open-loop replay of scalar runs ------------------------------------------------
+
+#: The replay's tolerance on tau and telemetry, scaled by max(1, |value|): numpy's SIMD
+#: transcendental functions against libm's, ~1 ulp per call (core/batch/nacfb.py).
+REPLAY_TOLERANCE = 1e-9
+DURATION = ['sim.duration=30']
+#: Scenarios of one batch (same path): seeds, gains, nominal inertias, initial states.
+SPIRAL_RUNS = (
+    ['sim.seed=3'],
+    ['sim.seed=4', 'controller.nacfb.sigma=[0.5,0.15,0.4]', 'controller.nacfb.chi_vel=[10,6,12]',
+     'controller.nominal_inertia_scale=0.7', 'controller.nacfb.filter.omega_n=14.0',
+     'controller.nacfb.lyapunov_scale=.inf'],
+    ['sim.seed=5', 'controller.nominal_inertia_scale=1.3', 'controller.nacfb.coupling_limit=.inf',
+     'controller.nacfb.eta0=[3.0,1.0,4.0]', 'controller.nacfb.mu=[0.3,0.7,0.5]',
+     'controller.nacfb.filter.zeta=0.8', 'controller.nacfb.delta=[0.2,0.05,0.1]',
+     'sim.initial_state=[12.0,-3.0,1.0,0.1,0.3,0.5,0.0,0.0,0.0,0.02]'],
+    ['sim.seed=6', 'controller.nacfb.lambda_w=[8.0,15.0,10.0]', 'controller.nacfb.p2=[10,5,7]',
+     'controller.nacfb.rbf_width=12.0', 'controller.nacfb.kappa=[0.5,1.0,0.8]',
+     'controller.nacfb.lambda_eta=[6,8,4]', 'controller.nacfb.chi_pos=[10,5,5]',
+     'controller.nacfb.chi_theta=5.0', 'controller.nacfb.chi_psi=7.0',
+     'controller.nacfb.filter.qr_limits=[0.3,0.4]', 'controller.nacfb.filter.u_limits=[0.2,1.8]',
+     'controller.nacfb.filter.theta_limit=0.4', 'controller.nacfb.chi_int=[4,0,2]'],
+)
+HELIX = ['--', 'path.type=helix', 'path.helix.centre=[0.0,0.0,0.0]', 'path.helix.radius=30.0',
+         'path.helix.pitch=15.0', 'path.helix.direction=port', 'path.helix.start_angle=0.0',
+         'sim.initial_state=[25.0,-8.0,-4.0,0.0,-1.2,0.0,0.0,0.0,0.0,0.0]']
+HELIX_RUNS = (
+    ['sim.seed=1'],
+    ['sim.seed=2', 'controller.nacfb.anti_windup=true', 'controller.nominal_inertia_scale=0.7',
+     'controller.nacfb.sigma=[0.2,0.3,0.3]', 'controller.nacfb.chi_vel=[20,10,6]'],
+)
+
+
+def _scenario(overrides: list[str]):
+    from auv_nacfb.config import resolve_config
+    from auv_nacfb.core.scenario import Scenario
+
+    helix = HELIX[1:] if overrides[:1] == ['--'] else []
+    own = overrides[1:] if helix else overrides
+    return Scenario.from_config(resolve_config(
+        [], DURATION + ['controller.type=nacfb'] + helix + own))
+
+
+def _replay_batch(runs) -> tuple[list, list]:
+    """Scalar logs of ``runs`` and the batched controller's (tau, telemetry) per step."""
+    from auv_nacfb.core.batch.controllers import make_batch_controller
+    from auv_nacfb.core.closed_loop import run
+    from auv_nacfb.core.guidance import PathErrors
+
+    scenarios = [_scenario(o) for o in runs]
+    logs = [run(sc).log for sc in scenarios]
+    assert all(log.n == logs[0].n for log in logs)
+    batch = make_batch_controller([sc.make_controller() for sc in scenarios])
+    states = np.ascontiguousarray(np.stack([log.state for log in logs], axis=2))  # (n,10,N)
+    errors = np.stack([log.path_error for log in logs], axis=2)                     # (n,13,N)
+
+    def err_at(k: int) -> PathErrors:
+        return PathErrors(*(np.ascontiguousarray(row) for row in errors[k]))
+
+    x0 = np.ascontiguousarray(states[0])
+    z = batch.initial_state(x0, err_at(0))
+    out = []
+    for k in range(logs[0].n):
+        z, tau, telemetry = batch.step(z, np.ascontiguousarray(states[k]), err_at(k))
+        out.append((np.array(tau), np.array([np.broadcast_to(t, (len(runs),))
+                                             for t in telemetry])))
+    return logs, out
+
+
+def _scaled_diff(batched: np.ndarray, scalar: np.ndarray) -> float:
+    return float(np.max(np.abs(batched - scalar) / np.maximum(1.0, np.abs(scalar))))
+
+
+@pytest.fixture(scope='module')
+def spiral_replay():
+    """The spiral batch replayed once for the tests that read it."""
+    return _replay_batch(SPIRAL_RUNS)
+
+
+@pytest.mark.parametrize('which', ['spiral', 'helix'])
+def test_the_batched_nacfb_replays_the_scalar_runs(which, spiral_replay):
+    """Tau and telemetry of every run at every step equal the scalar runs' within 1e-9."""
+    logs, out = spiral_replay if which == 'spiral' else _replay_batch(HELIX_RUNS)
+    worst_tau = worst_tel = 0.0
+    for i, log in enumerate(logs):
+        assert np.isfinite(log.tau_cmd).all()
+        tau = np.array([t[:, i] for t, _ in out])
+        tel = np.array([m[:, i] for _, m in out])
+        worst_tau = max(worst_tau, _scaled_diff(tau, log.tau_cmd))
+        worst_tel = max(worst_tel, _scaled_diff(tel, log.telemetry))
+    print(f'{which}: max scaled |diff| tau {worst_tau:.3g}, telemetry {worst_tel:.3g}')
+    assert worst_tau <= REPLAY_TOLERANCE
+    assert worst_tel <= REPLAY_TOLERANCE
