@@ -98,10 +98,11 @@ SPIRAL_RUNS = (
 )
 HELIX = ['--', 'path.type=helix', 'path.helix.centre=[0.0,0.0,0.0]', 'path.helix.radius=30.0',
          'path.helix.pitch=15.0', 'path.helix.direction=port', 'path.helix.start_angle=0.0',
-         'sim.initial_state=[25.0,-8.0,-4.0,0.0,-1.2,0.0,0.0,0.0,0.0,0.0]']
+         'sim.initial_state=[25.0,-8.0,-4.0,0.0,-1.2,0.0,0.0,0.0,0.0,0.0]',
+         'controller.nacfb.anti_windup=false']   # the spiral batch has it on
 HELIX_RUNS = (
     ['sim.seed=1'],
-    ['sim.seed=2', 'controller.nacfb.anti_windup=true', 'controller.nominal_inertia_scale=0.7',
+    ['sim.seed=2', 'controller.nominal_inertia_scale=0.7',
      'controller.nacfb.sigma=[0.2,0.3,0.3]', 'controller.nacfb.chi_vel=[20,10,6]'],
 )
 
@@ -116,8 +117,11 @@ def _scenario(overrides: list[str]):
         [], DURATION + ['controller.type=nacfb'] + helix + own))
 
 
-def _replay_batch(runs) -> tuple[list, list]:
-    """Scalar logs of ``runs`` and the batched controller's (tau, telemetry) per step."""
+def _replay_batch(runs, poison: tuple[int, int] | None = None) -> tuple[list, list]:
+    """Scalar logs of ``runs`` and the batched controller's (tau, telemetry) per step.
+
+    ``poison`` = (run, step): that run's inputs are NaN from that step on.
+    """
     from auv_nacfb.core.batch.controllers import make_batch_controller
     from auv_nacfb.core.closed_loop import run
     from auv_nacfb.core.guidance import PathErrors
@@ -128,6 +132,9 @@ def _replay_batch(runs) -> tuple[list, list]:
     batch = make_batch_controller([sc.make_controller() for sc in scenarios])
     states = np.ascontiguousarray(np.stack([log.state for log in logs], axis=2))  # (n,10,N)
     errors = np.stack([log.path_error for log in logs], axis=2)                     # (n,13,N)
+    if poison is not None:
+        states[poison[1]:, :, poison[0]] = np.nan
+        errors[poison[1]:, :, poison[0]] = np.nan
 
     def err_at(k: int) -> PathErrors:
         return PathErrors(*(np.ascontiguousarray(row) for row in errors[k]))
@@ -148,7 +155,7 @@ def _scaled_diff(batched: np.ndarray, scalar: np.ndarray) -> float:
 
 @pytest.fixture(scope='module')
 def spiral_replay():
-    """The spiral batch replayed once for the tests that read it."""
+    """Replay the spiral batch once for the tests that read it."""
     return _replay_batch(SPIRAL_RUNS)
 
 
@@ -166,3 +173,61 @@ def test_the_batched_nacfb_replays_the_scalar_runs(which, spiral_replay):
     print(f'{which}: max scaled |diff| tau {worst_tau:.3g}, telemetry {worst_tel:.3g}')
     assert worst_tau <= REPLAY_TOLERANCE
     assert worst_tel <= REPLAY_TOLERANCE
+
+
+def test_a_run_with_nan_inputs_does_not_disturb_the_others(spiral_replay):
+    """Run 1's states and errors NaN from step 500 on: the other runs' outputs bit for bit."""
+    _, clean = spiral_replay
+    _, poisoned = _replay_batch(SPIRAL_RUNS, poison=(1, 500))
+    others = [0, 2, 3]
+    for (tau, tel), (tau_p, tel_p) in zip(clean, poisoned, strict=True):
+        assert np.array_equal(tau[:, others], tau_p[:, others])
+        assert np.array_equal(tel[:, others], tel_p[:, others])
+    assert np.isnan(poisoned[600][0][:, 1]).all()
+
+
+def test_the_batched_initial_state_is_each_runs_scalar_initial_state():
+    """Filters, compensations, integrals, weights and bounds at the start, run for run."""
+    from auv_nacfb.core.batch.controllers import make_batch_controller
+    from auv_nacfb.core.guidance import PathErrors, path_errors
+
+    scenarios = [_scenario(o) for o in SPIRAL_RUNS]
+    controllers = [sc.make_controller() for sc in scenarios]
+    xs = [list(map(float, sc.sim.initial_state)) for sc in scenarios]
+    errs = [path_errors(sc.path, sc.initial_path_parameter(), x, sc.guidance.reference_speed)
+            for sc, x in zip(scenarios, xs, strict=True)]
+    batch = make_batch_controller(controllers)
+    z = batch.initial_state(np.array(xs).T.copy(),
+                            PathErrors(*(np.array(col) for col in zip(*errs, strict=True))))
+    for i, (c, x, err) in enumerate(zip(controllers, xs, errs, strict=True)):
+        zs = c.initial_state(x, err)
+        for name in ('filter1', 'filter2'):
+            value, rate = getattr(z, name)
+            assert [list(pair) for pair in zip(value[:, i], rate[:, i], strict=True)] == \
+                getattr(zs, name)
+        assert tuple(a[i] for a in z.alpha) == zs.alpha
+        assert tuple(a[i] for a in z.integral) == zs.integral
+        assert tuple(a[i] for a in z.eta) == zs.eta
+        assert np.array_equal(z.weights[:, i, :], zs.weights)
+
+
+@pytest.mark.parametrize('overrides, parameter', [
+    ([['controller.nacfb.adaptation=projection']] * 2, 'controller.nacfb.adaptation'),
+    ([['controller.nacfb.adaptation=composite']] * 2, 'controller.nacfb.adaptation'),
+    ([['controller.nacfb.filter.bypass=true']] * 2, 'controller.nacfb.filter.bypass'),
+    ([[], ['controller.nacfb.anti_windup=false']], 'controller.nacfb.anti_windup'),
+    ([[], ['controller.nacfb.rbf_centres=[-5.0,0.0,5.0]']], 'controller.nacfb.rbf_centres'),
+    ([[], ['controller.type=smc']], 'controller.type'),
+    ([['controller.type=smc']] * 2, 'controller.type'),
+])
+def test_unbatched_or_mixed_options_are_refused_naming_the_parameter(overrides, parameter):
+    """BatchUnsupported (a ValueError), one line naming the parameter."""
+    from auv_nacfb.core.batch.common import BatchUnsupported
+    from auv_nacfb.core.batch.controllers import make_batch_controller
+
+    controllers = [_scenario(o).make_controller() for o in overrides]
+    with pytest.raises(BatchUnsupported) as info:
+        make_batch_controller(controllers)
+    message = str(info.value)
+    assert parameter in message and '\n' not in message
+    assert isinstance(info.value, ValueError)

@@ -181,7 +181,7 @@ class BatchNacfbController(BatchController):
 
     @staticmethod
     def _inf_mask(values: np.ndarray) -> np.ndarray | bool | None:
-        """True: every run's value is inf; a mask: some are; None: none is."""
+        """Return True if every run's value is inf, a mask if some are, None if none is."""
         inf = np.isinf(values)
         return True if inf.all() else (inf if inf.any() else None)
 
@@ -343,7 +343,7 @@ class BatchNacfbController(BatchController):
         return z_next, tau, telemetry
 
     def _basis(self, u, v, w, q, r, theta, u_cf_dot, q_cf_dot, r_cf_dot) -> np.ndarray:
-        """xi of the three networks, (3, N, k): RBFBank.basis of each run (eq (1)).
+        """Return xi of the three networks, (3, N, k): RBFBank.basis of each run (eq (1)).
 
         Inputs (section III.C): x_u = [u, v, w, q, r, u_cf_dot], x_q = [u, w, q, theta,
         q_cf_dot], x_r = [u, v, r, r_cf_dot]; |x|^2 and sum(x) by :func:`sum2` (fsum).
