@@ -19,14 +19,13 @@ import numpy as np
 from auv_nacfb.core.batch.base import BatchController
 from auv_nacfb.core.batch.common import BatchUnsupported, uniform
 from auv_nacfb.core.batch.laws import (
-    TWO_PI,
     Array,
     coupling_vectors,
-    ieee_remainder,
     position_virtual_controls,
     unknown_dynamics,
     wrap_angle,
 )
+from auv_nacfb.core.batch.nacfb import TWO_PI, exact_remainder
 from auv_nacfb.core.controllers.backstepping import (
     _SERIES_THRESHOLD,
     BacksteppingController,
@@ -91,7 +90,7 @@ def coupling_vector_rates(theta_e: Array, psi_e: Array, theta_c: Array, psi_c: A
                           ) -> tuple[tuple[Array, ...], tuple[Array, ...]]:
     """``backstepping.coupling_vector_rates`` per run (math.remainder exact)."""
     th = theta_e - theta_c
-    ps = ieee_remainder(psi_e - psi_c, TWO_PI)
+    ps = exact_remainder(psi_e - psi_c, TWO_PI)
     dcos_t, dsin_t, dcos_t_dot, dsin_t_dot = _divided_difference_rate(
         theta_c, theta_c_dot, th, theta_e_dot - theta_c_dot)
     dcos_p, dsin_p, dcos_p_dot, dsin_p_dot = _divided_difference_rate(

@@ -14,9 +14,7 @@ import math
 import numpy as np
 
 from auv_nacfb.core.batch.common import BatchUnsupported
-
-#: 2 pi, as ``guidance.TWO_PI`` (rad).
-TWO_PI = 2.0 * math.pi
+from auv_nacfb.core.batch.nacfb import TWO_PI, _small_angle_ratios, exact_remainder
 
 Array = np.ndarray | float
 
@@ -32,21 +30,6 @@ def same_across_runs(values: list, name: str) -> object:
 def wrap_angle(angle: Array) -> Array:
     """``guidance.wrap_angle``: (angle + pi) % 2 pi - pi; np.remainder is Python's float %."""
     return np.remainder(angle + math.pi, TWO_PI) - math.pi
-
-
-def ieee_remainder(x: Array, y: float) -> Array:
-    """``math.remainder(x, y)`` exactly, for y > 0 (CPython's m_remainder, elementwise).
-
-    fmod is exact; with m = fmod(|x|, y) and c = y - m (exact when m >= y / 2, by Sterbenz),
-    the remainder is m, -c, or at the half-way point the even choice. Non-finite x gives NaN
-    (math.remainder raises there; such a run is stopped by the loop anyway).
-    """
-    absx = np.abs(x)
-    m = np.fmod(absx, y)
-    c = y - m
-    half = m - 2.0 * np.fmod(0.5 * (absx - m), y)
-    r = np.where(m < c, m, np.where(m > c, -c, half))
-    return np.copysign(1.0, x) * r
 
 
 def unknown_dynamics(k: Array, linear: Array, quadratic: Array, cubic: Array) -> Array:
@@ -100,33 +83,19 @@ def lyapunov_weight(v_s: Array, v_e: Array, v_h: Array, scale: Array) -> Array:
     return weight
 
 
-#: |x| at or below which ``base._sinc`` and ``base._cos_m1_over`` use their series.
-_SMALL_ANGLE = 1e-8
-
-
-def _sinc(x: np.ndarray) -> np.ndarray:
-    with np.errstate(divide='ignore', invalid='ignore'):
-        return np.where(np.abs(x) > _SMALL_ANGLE, np.sin(x) / x, 1.0 - x * x / 6.0)
-
-
-def _cos_m1_over(x: np.ndarray) -> np.ndarray:
-    half = np.sin(0.5 * x)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        return np.where(np.abs(x) > _SMALL_ANGLE, -2.0 * half * half / x, -0.5 * x)
-
-
 def coupling_vectors(theta_e: Array, psi_e: Array, theta_cf: Array, psi_cf: Array,
                      u_r: Array) -> tuple[tuple[Array, Array, Array],
                                           tuple[Array, Array, Array]]:
     """``base.coupling_vectors``: b_theta, b_psi (eq 18's C f(th~), B f(ps~)), per run.
 
     The small-angle branches are selected per run (np.where) and math.remainder is
-    :func:`ieee_remainder` (exact).
+    exact (``nacfb.exact_remainder``, ``nacfb._small_angle_ratios``: bnacfb's, reused).
     """
     th = theta_e - theta_cf
-    ps = ieee_remainder(psi_e - psi_cf, TWO_PI)
-    sinc_t, cm1_t = _sinc(th), _cos_m1_over(th)
-    sinc_p, cm1_p = _sinc(ps), _cos_m1_over(ps)
+    ps = exact_remainder(psi_e - psi_cf, TWO_PI)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        sinc_t, cm1_t = _small_angle_ratios(th)
+        sinc_p, cm1_p = _small_angle_ratios(ps)
     st, ct = np.sin(theta_cf), np.cos(theta_cf)
     sp, cp = np.sin(psi_cf), np.cos(psi_cf)
     dcos_t = -st * sinc_t + ct * cm1_t
