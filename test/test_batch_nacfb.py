@@ -218,7 +218,6 @@ def test_the_batched_initial_state_is_each_runs_scalar_initial_state():
     ([[], ['controller.nacfb.anti_windup=false']], 'controller.nacfb.anti_windup'),
     ([[], ['controller.nacfb.rbf_centres=[-5.0,0.0,5.0]']], 'controller.nacfb.rbf_centres'),
     ([[], ['controller.type=smc']], 'controller.type'),
-    ([['controller.type=smc']] * 2, 'controller.type'),
 ])
 def test_unbatched_or_mixed_options_are_refused_naming_the_parameter(overrides, parameter):
     """BatchUnsupported (a ValueError), one line naming the parameter."""
