@@ -98,11 +98,13 @@ def test_a_run_that_stops_is_masked_and_the_others_go_on():
 
 
 def test_a_run_that_becomes_non_finite_stops_with_the_scalar_message():
-    # a vehicle whose surge inertia is tiny for its thrust integrates to inf (RK4 unstable)
-    scenarios = [scenario(), scenario('vehicle.m11=1e-12', 'controller.nominal_inertia_scale=1.0')]
+    # a surge speed of 1e120 m/s: the cubic drag of eq (48), u^3, overflows in the first step
+    scenarios = [scenario(), scenario('sim.initial_state=[10.0, -5.0, 0.0, 0.0, 0.7, 1e120, '
+                                      '0.0, 0.0, 0.0, 0.0]')]
     batch = run_batch(scenarios)
     alone = run(scenarios[1])
-    assert batch[1].status == alone.status != 'ok'
+    assert batch[1].status == alone.status
+    assert alone.status.startswith('state became non-finite')
     assert batch[1].log.n == alone.log.n
     assert batch[0].status == 'ok'
     assert position_gap(batch[0].log, run(scenarios[0]).log) <= POSITION_TOLERANCE
@@ -144,3 +146,21 @@ def test_a_batch_of_different_structures_is_refused():
         run_batch([scenario('measurement.enabled=true')])
     with pytest.raises(ValueError, match='batch_size'):
         simulate([scenario()], batch_size=0)
+
+
+@pytest.mark.parametrize('kind', ['nacfb', 'smc', 'backstepping'])
+def test_the_crab_compensation_batches(kind):
+    files = ('config/options/sideslip.yaml',)
+    scenarios = [scenario(f'controller.type={kind}', f'sim.seed={s}', files=files)
+                 for s in (0, 2)]
+    scenarios.append(scenario(f'controller.type={kind}', 'guidance.sideslip_limit=0.1',
+                              files=files))
+    assert engine_of(scenarios[0]) == 'batched'
+    assert_like_alone(run_batch(scenarios), scenarios)
+
+
+def test_the_integral_crab_law_batches():
+    files = ('config/options/sideslip.yaml',)
+    scenarios = [scenario('guidance.sideslip_compensation=integral', f'sim.seed={s}',
+                          files=files) for s in (0, 1)]
+    assert_like_alone(run_batch(scenarios), scenarios)

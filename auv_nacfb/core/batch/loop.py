@@ -15,8 +15,8 @@ state and initial path parameter, the plant's vehicle, the controller's nominal 
 disturbance's gains and time constants, the reference speed and sim.max_abs_pitch. What must
 be equal (:func:`batch_key`): the path, dt, the number of steps, the controller type and its
 structural options (booleans, choices, list lengths). A scenario the batched engine does not
-cover (:func:`engine_of`: the REMUS plant, a measurement model, the crab compensation, the
-options a batched controller refuses) runs on the scalar engine in :func:`simulate`.
+cover (:func:`engine_of`: the REMUS plant, a measurement model, the options a batched
+controller refuses) runs on the scalar engine in :func:`simulate`.
 
 Each run of a batch equals the same run done alone (``closed_loop.run``) up to numpy's SIMD
 transcendental functions, about 1 ulp per call against libm's (docs/sweeps.md, "The batched
@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from auv_nacfb.core.batch import guidance as batch_guidance
+from auv_nacfb.core.batch.guidance import BatchSideslipLaw, check_path
 from auv_nacfb.core.batch.common import BatchUnsupported, uniform
 from auv_nacfb.core.batch.controllers import make_batch_controller
 from auv_nacfb.core.batch.disturbance import BatchDisturbance
@@ -63,17 +64,39 @@ def _structure(value: Any) -> Hashable:
     return repr(value)
 
 
+def _structure_key(scenario: Scenario, kind: str) -> tuple:
+    """What the runs of one batch must share (:func:`batch_key` without the engine)."""
+    sim, guidance = scenario.sim, scenario.guidance
+    return (kind, sim.dt, sim.n_steps, repr(sorted(scenario.path.to_config().items())),
+            scenario.plant.type, scenario.measurement.enabled, guidance.sideslip_compensation,
+            guidance.sideslip_filter_time == 0.0, bool(guidance.speed_times),
+            _structure(scenario.config.get('controller', {}).get(kind, {})))
+
+
+#: engine_of's verdict per structure (it depends on structure only, not on numbers).
+_ENGINES: dict[tuple, str] = {}
+
+
 def engine_of(scenario: Scenario, controller_name: str | None = None) -> str:
     """Return 'batched', or 'scalar: <why>' for a scenario the batched engine does not cover."""
     kind = controller_name or scenario.controller_type
+    key = _structure_key(scenario, kind)
+    verdict = _ENGINES.get(key)
+    if verdict is None:
+        verdict = _ENGINES[key] = _engine(scenario, kind)
+    return verdict
+
+
+def _engine(scenario: Scenario, kind: str) -> str:
     if scenario.plant.type != 'five_dof':
         return f'scalar: plant.type = {scenario.plant.type} is not batched'
     if scenario.measurement.enabled:
         return 'scalar: measurement.enabled = true is not batched'
-    if scenario.guidance.sideslip_compensation != 'none':
-        return (f'scalar: guidance.sideslip_compensation = '
-                f'{scenario.guidance.sideslip_compensation} is not batched')
     try:
+        check_path(scenario.path)
+        law = scenario.sideslip_law(kind)
+        if law is not None:
+            BatchSideslipLaw([law])
         make_batch_controller([scenario.make_controller(kind)])
     except BatchUnsupported as exc:
         return f'scalar: {exc}'
@@ -88,11 +111,7 @@ def batch_key(scenario: Scenario, controller_name: str | None = None) -> Hashabl
     one by one anyway).
     """
     kind = controller_name or scenario.controller_type
-    sim = scenario.sim
-    return (engine_of(scenario, kind), kind, sim.dt, sim.n_steps,
-            repr(sorted(scenario.path.to_config().items())),
-            bool(scenario.guidance.speed_times),
-            _structure(scenario.config.get('controller', {}).get(kind, {})))
+    return (engine_of(scenario, kind), *_structure_key(scenario, kind))
 
 
 def _column(values: Sequence[float]) -> np.ndarray:
@@ -144,8 +163,13 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
                            for p, s in zip(profiles, scenarios, strict=True)]).T.copy()
     x = np.array([s.sim.initial_state for s in scenarios], dtype=float).T.copy()
     varpi = _column([s.initial_path_parameter() for s in scenarios])
+    # the crab compensation (A5), off unless guidance.sideslip_compensation says
+    laws = [s.sideslip_law(controller_name) for s in scenarios]
+    law = None if laws[0] is None else BatchSideslipLaw(laws)
+    estimate = None if law is None else law.initial_estimate(x)
     # closed_loop.prepare starts the controller on the errors at guidance.reference_speed
-    z = ctrl.initial_state(x, batch_guidance.path_errors(path, varpi, x, u_r))
+    z = ctrl.initial_state(x, batch_guidance.path_errors(
+        path, varpi, x, u_r, None if law is None else law.angles(x, estimate)))
 
     # the logs: one (n, W) array per run, W = t, state, path errors, tau, applied, d, telemetry
     width = 1 + sum(len(group) for group in ROW_GROUPS) + len(labels)
@@ -157,6 +181,7 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
     c_tau = c_err + n_err
     c_app, c_d, c_tel = c_tau + 3, c_tau + 6, c_tau + 11
     stopped = np.zeros(n_runs, dtype=bool)
+    any_stopped = False
     length = np.full(n_runs, n)
     status = ['ok'] * n_runs
     start = 0     # step of the block's row 0
@@ -168,7 +193,8 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
             t = k * dt
             if speeds is not None:
                 u_r = speeds[k]
-            err = batch_guidance.path_errors(path, varpi, x, u_r)
+            err = (batch_guidance.path_errors(path, varpi, x, u_r) if law is None else
+                   batch_guidance.path_errors(path, varpi, x, u_r, law.angles(x, estimate)))
             z, tau, tele = ctrl.step(z, x, err)
             tau_u, tau_q, tau_r = tau
             applied = (np.minimum(np.maximum(tau_u, lo[0]), hi[0]),
@@ -193,20 +219,23 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
                     d_block = disturbance.block(start, min(block_len, n - start))
             if k == n - 1:
                 break
+            if law is not None:   # with x_k and err_k held over the step (closed_loop.run)
+                estimate = law.advance(estimate, x, err, dt)
             x_next = plant_step(x, applied, d, constants, dt)
             varpi = batch_guidance.advance_parameter(path, varpi, u_r, dt)
             # closed_loop.run's test: finite sum and pitch inside its limit, else ask
             # stop_reason (the same verdict, the same message)
             bad = ~(np.isfinite(x_next.sum(axis=0)) & (np.abs(x_next[3]) < max_abs_pitch))
-            bad &= ~stopped
+            if any_stopped:
+                bad &= ~stopped
             if bad.any():
                 for i in np.flatnonzero(bad).tolist():
                     reason = stop_reason(x_next[:, i].tolist(), t + dt, pitch_limits[i])
                     if reason is not None:
                         status[i] = reason
                         length[i] = k + 1
-                        stopped[i] = True
-            if stopped.any():   # frozen at the last logged state: finite, never read again
+                        stopped[i] = any_stopped = True
+            if any_stopped:   # frozen at the last logged state: finite, never read again
                 x_next[:, stopped] = x[:, stopped]
                 if stopped.all():   # the rows not yet copied, then stop
                     if start <= k:
