@@ -21,15 +21,18 @@ POSITION_TOLERANCE = 1e-9
 
 
 def scenario(*overrides: str, files: tuple[str, ...] = ()) -> Scenario:
+    """Return the paper scenario, 40 s, with ``overrides`` (and ``files``) applied."""
     return Scenario.from_config(resolve_config(list(files), ['sim.duration=40', *overrides]))
 
 
 def position_gap(a, b) -> float:
+    """Return the largest |position(a) - position(b)| over two equally long logs, m."""
     assert a.n == b.n
     return float(np.max(np.linalg.norm(a.state[:, :3] - b.state[:, :3], axis=1)))
 
 
 def assert_like_alone(batch, scenarios, tolerance=POSITION_TOLERANCE):
+    """Assert each batched result equals its scenario run alone; return the worst gap (m)."""
     worst = 0.0
     for result, sc in zip(batch, scenarios, strict=True):
         alone = run(sc)
@@ -67,12 +70,14 @@ MIXES = {
 
 @pytest.mark.parametrize('kind', sorted(MIXES))
 def test_each_run_of_a_batch_equals_the_run_alone(kind):
+    """Seeds, gains, nominal scales, initial states, plant and speed differ per run."""
     scenarios = [scenario(*o) for o in MIXES[kind]]
     assert len({batch_key(s) for s in scenarios}) == 1
     assert_like_alone(run_batch(scenarios), scenarios)
 
 
 def test_a_helix_batch_equals_its_runs_alone():
+    """A second path kind (finite helix)."""
     files = ('config/scenarios/helix_port.yaml',)
     scenarios = [scenario(f'sim.seed={s}', files=files) for s in (0, 1)]
     scenarios.append(scenario('controller.nacfb.chi_int=[3.0, 2.0, 2.0]', files=files))
@@ -80,6 +85,7 @@ def test_a_helix_batch_equals_its_runs_alone():
 
 
 def test_a_run_does_not_depend_on_the_batch_it_is_in():
+    """Alone or third of four: the same floats, bit for bit."""
     runs = [scenario(f'sim.seed={s}') for s in range(5)]
     alone = run_batch(runs[2:3])[0].log
     mixed = run_batch([runs[4], runs[0], runs[2], runs[1]])[2].log
@@ -88,6 +94,7 @@ def test_a_run_does_not_depend_on_the_batch_it_is_in():
 
 
 def test_a_run_that_stops_is_masked_and_the_others_go_on():
+    """The pitch guard stops one run; it stops where the run alone does."""
     # a pitch guard of 2 deg stops the diving spiral early, where the run alone stops
     scenarios = [scenario('sim.seed=1'), scenario('sim.max_abs_pitch=0.035'),
                  scenario('sim.seed=4')]
@@ -98,6 +105,7 @@ def test_a_run_that_stops_is_masked_and_the_others_go_on():
 
 
 def test_a_run_that_becomes_non_finite_stops_with_the_scalar_message():
+    """A non-finite state stops its run with closed_loop.stop_reason's message."""
     # a surge speed of 1e120 m/s: the cubic drag of eq (48), u^3, overflows in the first step
     scenarios = [scenario(), scenario('sim.initial_state=[10.0, -5.0, 0.0, 0.0, 0.7, 1e120, '
                                       '0.0, 0.0, 0.0, 0.0]')]
@@ -111,6 +119,7 @@ def test_a_run_that_becomes_non_finite_stops_with_the_scalar_message():
 
 
 def test_the_kpis_of_a_batched_run_equal_the_run_alone():
+    """The KPIs of metrics.compute_kpis agree to 1e-9."""
     sc = scenario('sim.duration=120', 'sim.seed=6')
     batched = compute_kpis(run_batch([sc, scenario('sim.duration=120')])[0].log,
                            sc.vehicle.tau_max)
@@ -121,12 +130,14 @@ def test_the_kpis_of_a_batched_run_equal_the_run_alone():
 
 
 def test_a_speed_profile_batches():
+    """guidance.speed_profile: u_r(t_k) per run."""
     files = ('config/scenarios/speed_profile.yaml',)
     scenarios = [scenario(f'sim.seed={s}', files=files) for s in (0, 3)]
     assert_like_alone(run_batch(scenarios), scenarios)
 
 
 def test_simulate_plans_batches_and_runs_the_rest_alone():
+    """Simulate: the order kept, batched what can be, and why not, batches what it can and says why not."""
     noisy = scenario('measurement.enabled=true')
     helix = scenario(files=('config/scenarios/helix_port.yaml',))
     plain = [scenario(f'sim.seed={s}') for s in range(3)]
@@ -140,6 +151,7 @@ def test_simulate_plans_batches_and_runs_the_rest_alone():
 
 
 def test_a_batch_of_different_structures_is_refused():
+    """run_batch refuses mixed structures and unbatched options, naming them."""
     with pytest.raises(BatchUnsupported, match='differ in structure'):
         run_batch([scenario(), scenario(files=('config/scenarios/helix_port.yaml',))])
     with pytest.raises(BatchUnsupported, match='measurement.enabled'):
@@ -150,6 +162,7 @@ def test_a_batch_of_different_structures_is_refused():
 
 @pytest.mark.parametrize('kind', ['nacfb', 'smc', 'backstepping'])
 def test_the_crab_compensation_batches(kind):
+    """guidance.sideslip_compensation measured, per-run limits, every controller."""
     files = ('config/options/sideslip.yaml',)
     scenarios = [scenario(f'controller.type={kind}', f'sim.seed={s}', files=files)
                  for s in (0, 2)]
@@ -160,6 +173,7 @@ def test_the_crab_compensation_batches(kind):
 
 
 def test_the_integral_crab_law_batches():
+    """The adaptive (integral) crab estimate."""
     files = ('config/options/sideslip.yaml',)
     scenarios = [scenario('guidance.sideslip_compensation=integral', f'sim.seed={s}',
                           files=files) for s in (0, 1)]

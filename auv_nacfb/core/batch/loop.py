@@ -35,10 +35,10 @@ from typing import Any
 import numpy as np
 
 from auv_nacfb.core.batch import guidance as batch_guidance
-from auv_nacfb.core.batch.guidance import BatchSideslipLaw, check_path
 from auv_nacfb.core.batch.common import BatchUnsupported, uniform
 from auv_nacfb.core.batch.controllers import make_batch_controller
 from auv_nacfb.core.batch.disturbance import BatchDisturbance
+from auv_nacfb.core.batch.guidance import BatchSideslipLaw, check_path
 from auv_nacfb.core.batch.plant import plant_step, stack_constants
 from auv_nacfb.core.closed_loop import RunResult, run, stop_reason
 from auv_nacfb.core.runlog import PATH_ERROR_LABELS, ROW_GROUPS, RunLog
@@ -52,7 +52,7 @@ DEFAULT_BATCH_SIZE = 250
 
 
 def _structure(value: Any) -> Hashable:
-    """The shape of a configuration value with its numbers blanked (booleans, text kept)."""
+    """Return the shape of a configuration value: numbers blanked, booleans and text kept."""
     if isinstance(value, bool) or value is None or isinstance(value, str):
         return value
     if isinstance(value, (int, float)):
@@ -65,7 +65,7 @@ def _structure(value: Any) -> Hashable:
 
 
 def _structure_key(scenario: Scenario, kind: str) -> tuple:
-    """What the runs of one batch must share (:func:`batch_key` without the engine)."""
+    """Return what the runs of one batch must share (:func:`batch_key` without the engine)."""
     sim, guidance = scenario.sim, scenario.guidance
     return (kind, sim.dt, sim.n_steps, repr(sorted(scenario.path.to_config().items())),
             scenario.plant.type, scenario.measurement.enabled, guidance.sideslip_compensation,
@@ -104,9 +104,10 @@ def _engine(scenario: Scenario, kind: str) -> str:
 
 
 def batch_key(scenario: Scenario, controller_name: str | None = None) -> Hashable:
-    """Runs with equal keys may share a batch: path, dt, steps, controller structure, engine.
+    """Return the batch key: runs with equal keys may share a batch.
 
-    Numbers anywhere in the controller's section are per-run values; its booleans, choices
+    The key is the engine (:func:`engine_of`), the controller, dt, the number of steps, the
+    path and the structural options. Numbers anywhere in the controller's section are per-run values; its booleans, choices
     and list lengths are structure. A scalar-engine scenario's key says so (its runs are run
     one by one anyway).
     """
@@ -247,7 +248,7 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
 
 
 def _log(rows: np.ndarray, n: int, labels: tuple[str, ...]) -> RunLog:
-    """The RunLog of one run: views of its first ``n`` rows of the batch store."""
+    """Return the RunLog of one run: views of its first ``n`` rows of the batch store."""
     rows = rows[:n]
     log = RunLog(t=rows[:, 0], state=rows[:, 1:11], path_error=rows[:, 11:24],
                  tau_cmd=rows[:, 24:27], tau_applied=rows[:, 27:30],
