@@ -137,7 +137,7 @@ def test_a_speed_profile_batches():
 
 
 def test_simulate_plans_batches_and_runs_the_rest_alone():
-    """Simulate: the order kept, batched what can be, and why not, batches what it can and says why not."""
+    """Simulate keeps the order, batches what it can and says why it does not."""
     noisy = scenario('measurement.enabled=true')
     helix = scenario(files=('config/scenarios/helix_port.yaml',))
     plain = [scenario(f'sim.seed={s}') for s in range(3)]

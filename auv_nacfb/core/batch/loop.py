@@ -107,9 +107,9 @@ def batch_key(scenario: Scenario, controller_name: str | None = None) -> Hashabl
     """Return the batch key: runs with equal keys may share a batch.
 
     The key is the engine (:func:`engine_of`), the controller, dt, the number of steps, the
-    path and the structural options. Numbers anywhere in the controller's section are per-run values; its booleans, choices
-    and list lengths are structure. A scalar-engine scenario's key says so (its runs are run
-    one by one anyway).
+    path and the structural options. Numbers anywhere in the controller's section are per-run
+    values; its booleans, choices and list lengths are structure. A scalar-engine scenario's
+    key says so (its runs are run one by one anyway).
     """
     kind = controller_name or scenario.controller_type
     return (engine_of(scenario, kind), *_structure_key(scenario, kind))
