@@ -2,7 +2,7 @@
 
 ``python -m auv_nacfb.bench_batch`` (``make bench-batch``) runs the issue-12 measurement:
 
-* ``scaling``: CPU microseconds per run-step of ``core.batch.loop.run_batch`` at several
+* ``scaling``: CPU microseconds per run-step of ``core.batch.loop.run_batch_kpis`` at several
   batch sizes N on a short scenario (one process), against the scalar ``closed_loop.run``
   measured in the same process (the floor it must beat);
 * ``monte_carlo``: ``--runs`` seeds of the paper's 200 s scenario with ``--controller``
@@ -33,9 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
-from auv_nacfb.core.batch.loop import run_batch
+from auv_nacfb.core.batch.loop import run_batch_kpis
 from auv_nacfb.core.closed_loop import run
-from auv_nacfb.core.metrics import compute_kpis, kpi_settings_from_config
+from auv_nacfb.core.metrics import kpi_settings_from_config
 from auv_nacfb.core.scenario import Scenario
 
 #: Batch sizes of the scaling table.
@@ -58,11 +58,10 @@ def _batch_worker(configs: list[dict], keep: Sequence[int]) -> tuple[list, dict,
     """Run one batch and its KPIs (a worker process); the positions of runs ``keep``."""
     start = time.process_time()
     scenarios = [Scenario.from_config(c) for c in configs]
-    results = run_batch(scenarios, telemetry=False)
-    settings = kpi_settings_from_config(configs[0])
-    kpis = [(r.status, compute_kpis(r.log, sc.vehicle.tau_max, settings))
-            for r, sc in zip(results, scenarios, strict=True)]
-    kept = {i: results[i].log.state[:, :3].copy() for i in keep}
+    results = run_batch_kpis(scenarios, kpi_settings_from_config(configs[0]),
+                             positions=keep)
+    kpis = [(r.status, r.kpi) for r in results]
+    kept = {i: results[i].positions for i in keep}
     return kpis, kept, time.process_time() - start
 
 
@@ -84,7 +83,7 @@ def scaling(base: dict, controller: str, sizes: Sequence[int] = SCALING_SIZES,
     for n in sizes:
         scenarios = [Scenario.from_config(c) for c in _configs(short, range(n), controller)]
         start = time.process_time()
-        run_batch(scenarios, telemetry=False)
+        run_batch_kpis(scenarios)
         cost = (time.process_time() - start) / (n * steps) * 1e6
         table.append({'engine': 'batched', 'runs': n, 'us_per_run_step': cost,
                       'speed_up': scalar / cost})

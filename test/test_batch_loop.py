@@ -178,3 +178,27 @@ def test_the_integral_crab_law_batches():
     scenarios = [scenario('guidance.sideslip_compensation=integral', f'sim.seed={s}',
                           files=files) for s in (0, 1)]
     assert_like_alone(run_batch(scenarios), scenarios)
+
+
+def test_the_kpi_batch_gives_the_kpis_of_the_runs_alone():
+    """run_batch_kpis: compute_kpis of each run alone, a stopped run's included."""
+    from auv_nacfb.core.batch.loop import run_batch_kpis
+    scenarios = [scenario('sim.duration=120', 'sim.seed=6'),
+                 scenario('sim.duration=120', 'sim.max_abs_pitch=0.035'),
+                 scenario('sim.duration=120', 'controller.nominal_inertia_scale=1.3')]
+    batch = run_batch_kpis(scenarios, positions=[0])
+    assert batch[1].positions is None and batch[0].positions.shape == (12001, 3)
+    for got, sc in zip(batch, scenarios, strict=True):
+        alone = run(sc)
+        want = compute_kpis(alone.log, sc.vehicle.tau_max)
+        assert got.status == alone.status and got.n == alone.log.n
+        assert got.kpi['convergence_time_s'] == want['convergence_time_s']
+        for group in ('rms', 'max_abs', 'iae', 'control_energy', 'saturated_fraction'):
+            for name, value in want[group].items():
+                assert got.kpi[group][name] == pytest.approx(value, rel=1e-9, abs=1e-12)
+        assert got.kpi['course_error_rms_rad'] == pytest.approx(want['course_error_rms_rad'],
+                                                                rel=1e-9)
+        for name, value in want['chatter']['rate_rms'].items():
+            assert got.kpi['chatter']['rate_rms'][name] == pytest.approx(value, rel=1e-6,
+                                                                         abs=1e-9)
+    assert np.max(np.abs(batch[0].positions - run(scenarios[0]).log.state[:, :3])) <= 1e-9

@@ -30,7 +30,7 @@ the scalar run's does, and the other runs go on untouched.
 from __future__ import annotations
 
 from collections.abc import Hashable, Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -41,7 +41,8 @@ from auv_nacfb.core.batch.disturbance import BatchDisturbance
 from auv_nacfb.core.batch.guidance import BatchSideslipLaw, check_path
 from auv_nacfb.core.batch.plant import plant_step, stack_constants
 from auv_nacfb.core.closed_loop import RunResult, run, stop_reason
-from auv_nacfb.core.runlog import PATH_ERROR_LABELS, ROW_GROUPS, RunLog
+from auv_nacfb.core.metrics import KpiSettings, compute_kpis
+from auv_nacfb.core.runlog import PATH_ERROR_LABELS, ROW_GROUPS, STATE_LABELS, RunLog
 from auv_nacfb.core.scenario import Scenario
 
 #: Steps collected in the per-step block before they are copied into the runs' logs.
@@ -125,8 +126,8 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
 
     Each ``RunResult`` is the one ``closed_loop.run(scenarios[i], controller_name)`` returns,
     log and status, to about 1 ulp per transcendental call (module docstring).
-    ``telemetry`` False leaves the controller telemetry out of the logs (an (n, 0) group:
-    what the KPIs need, 45 % less memory for NACFB); True keeps it (bags).
+    ``telemetry`` False leaves the controller telemetry out of the logs (an (n, 0) group);
+    True keeps it (bags). The logs are views of one (N, n, W) array.
 
     Raises
     ------
@@ -135,6 +136,72 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
     """
     if not scenarios:
         return []
+    store, length, status, labels = _run(scenarios, controller_name,
+                                         'telemetry' if telemetry else 'log')
+    return [RunResult(_log(store[i], int(length[i]), labels), status[i])
+            for i in range(len(scenarios))]
+
+
+class BatchKpis(NamedTuple):
+    """One run of :func:`run_batch_kpis`: how it ended, its KPIs, its positions if kept."""
+
+    status: str
+    kpi: dict                       # metrics.compute_kpis of the run
+    n: int                          # steps logged
+    positions: np.ndarray | None    # (n, 3) m, for the runs asked for
+
+
+def run_batch_kpis(scenarios: Sequence[Scenario], settings: KpiSettings | None = None,
+                   controller_name: str | None = None, positions: Sequence[int] = ()
+                   ) -> list[BatchKpis]:
+    """Simulate N scenarios together and return each run's KPIs (a sweep without bags).
+
+    The same loop as :func:`run_batch`, logging only what ``metrics.compute_kpis`` reads
+    (x..w, s, e, h, theta_e, psi_e, psi_F, the commanded and the applied wrench: 20 values
+    per step instead of 35): the memory of a batch (and the first-touch cost of its pages,
+    about 2.5 s per GB here, docs/sweeps.md) falls by 43 %. Each run's KPIs come from
+    ``compute_kpis`` on a log of those columns (the others NaN, never read), so they are
+    the run alone's to the trajectory's agreement. ``positions``: indices of the runs whose
+    positions to return too (the accuracy checks).
+    """
+    if not scenarios:
+        return []
+    settings = settings or KpiSettings()
+    store, length, status, _ = _run(scenarios, controller_name, 'kpi')
+    n = store.shape[1]
+    t = np.arange(n) * scenarios[0].sim.dt   # k * dt, the loop's t_k, float for float
+    state = np.full((n, len(STATE_LABELS)), np.nan)
+    errors = np.full((n, len(PATH_ERROR_LABELS)), np.nan)
+    columns = [PATH_ERROR_LABELS.index(name) for name in KPI_ERRORS]
+    keep = set(positions)
+    out = []
+    for i, sc in enumerate(scenarios):
+        m = int(length[i])
+        rows = store[i, :m]
+        state[:m, :KPI_STATES] = rows[:, :KPI_STATES]
+        errors[:m, columns] = rows[:, KPI_STATES:KPI_STATES + len(KPI_ERRORS)]
+        c_tau = KPI_STATES + len(KPI_ERRORS)
+        log = RunLog(t=t[:m], state=state[:m], path_error=errors[:m],
+                     tau_cmd=rows[:, c_tau:c_tau + 3], tau_applied=rows[:, c_tau + 3:c_tau + 6],
+                     disturbance=np.empty((m, 0)), telemetry=np.empty((m, 0)),
+                     telemetry_labels=(), n=m)
+        out.append(BatchKpis(status[i], compute_kpis(log, tuple(sc.vehicle.tau_max), settings),
+                             m, rows[:, :3].copy() if i in keep else None))
+    return out
+
+
+#: State components (x .. w) and path errors the KPIs read (metrics.compute_kpis).
+KPI_STATES = 8
+KPI_ERRORS = ('s', 'e', 'h', 'theta_e', 'psi_e', 'psi_f')
+
+
+def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: str
+         ) -> tuple[np.ndarray, np.ndarray, list[str], tuple[str, ...]]:
+    """Step the batch; (store (N, n, W), steps per run, status per run, telemetry labels).
+
+    ``columns``: 'telemetry' (a row of closed_loop.run's log with the telemetry), 'log'
+    (without it) or 'kpi' (:data:`KPI_STATES`, :data:`KPI_ERRORS`, tau, applied).
+    """
     keys = {batch_key(s, controller_name) for s in scenarios}
     if len(keys) > 1:
         raise BatchUnsupported('the scenarios of a batch differ in structure (path, dt, '
@@ -148,7 +215,8 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
     n, dt, path = sim.n_steps, sim.dt, first.path
     controllers = [s.make_controller(controller_name) for s in scenarios]
     ctrl = make_batch_controller(controllers)
-    labels = ctrl.telemetry_labels if telemetry else ()
+    labels = ctrl.telemetry_labels if columns == 'telemetry' else ()
+    full = columns != 'kpi'
     disturbance = BatchDisturbance([s.disturbance for s in scenarios],
                                    [s.sim.seed for s in scenarios], dt, n)
     constants = stack_constants([s.vehicle for s in scenarios])
@@ -173,8 +241,12 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
         path, varpi, x, u_r, None if law is None else law.angles(x, estimate)))
 
     # the logs: one (n, W) array per run, W = t, state, path errors, tau, applied, d, telemetry
-    width = 1 + sum(len(group) for group in ROW_GROUPS) + len(labels)
-    store = np.full((n_runs, n, width), np.nan)
+    # (or the KPI columns); rows past a run's end are never read (np.empty: no NaN fill)
+    width = (1 + sum(len(group) for group in ROW_GROUPS) + len(labels) if full
+             else KPI_STATES + len(KPI_ERRORS) + 6)
+    store = np.empty((n_runs, n, width))
+    k_err = KPI_STATES
+    k_tau = k_err + len(KPI_ERRORS)
     block_len = min(n, BATCH_LOG_BLOCK)
     block = np.empty((block_len, width, n_runs))
     n_err = len(PATH_ERROR_LABELS)
@@ -203,16 +275,23 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
                        np.minimum(np.maximum(tau_r, lo[2]), hi[2]))
             d = d_block[j]
             row = block[j]
-            row[0] = t
-            row[c_state:c_err] = x
-            for i, value in enumerate(err):
-                row[c_err + i] = value
-            row[c_tau], row[c_tau + 1], row[c_tau + 2] = tau
-            row[c_app], row[c_app + 1], row[c_app + 2] = applied
-            row[c_d:c_tel] = d
-            if labels:
-                for i, value in enumerate(tele):
-                    row[c_tel + i] = value
+            if full:
+                row[0] = t
+                row[c_state:c_err] = x
+                for i, value in enumerate(err):
+                    row[c_err + i] = value
+                row[c_tau], row[c_tau + 1], row[c_tau + 2] = tau
+                row[c_app], row[c_app + 1], row[c_app + 2] = applied
+                row[c_d:c_tel] = d
+                if labels:
+                    for i, value in enumerate(tele):
+                        row[c_tel + i] = value
+            else:
+                row[:k_err] = x[:KPI_STATES]
+                (row[k_err], row[k_err + 1], row[k_err + 2], row[k_err + 3], row[k_err + 4],
+                 row[k_err + 5]) = err.s, err.e, err.h, err.theta_e, err.psi_e, err.psi_f
+                row[k_tau], row[k_tau + 1], row[k_tau + 2] = tau
+                row[k_tau + 3], row[k_tau + 4], row[k_tau + 5] = applied
             if j == block_len - 1 or k == n - 1:
                 store[:, start:k + 1] = block[:j + 1].transpose(2, 0, 1)
                 start = k + 1
@@ -243,8 +322,7 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
                         store[:, start:k + 1] = block[:k + 1 - start].transpose(2, 0, 1)
                     break
             x = x_next
-    return [RunResult(_log(store[i], int(length[i]), labels), status[i])
-            for i in range(n_runs)]
+    return store, length, status, labels
 
 
 def _log(rows: np.ndarray, n: int, labels: tuple[str, ...]) -> RunLog:
@@ -289,5 +367,5 @@ def simulate(scenarios: Sequence[Scenario], controller_name: str | None = None,
     return results, engines
 
 
-__all__ = ['BATCH_LOG_BLOCK', 'DEFAULT_BATCH_SIZE', 'batch_key', 'engine_of', 'run_batch',
-           'simulate']
+__all__ = ['BATCH_LOG_BLOCK', 'DEFAULT_BATCH_SIZE', 'BatchKpis', 'batch_key', 'engine_of',
+           'run_batch', 'run_batch_kpis', 'simulate']
