@@ -66,11 +66,27 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument('--live', action='store_true',
                       help='also start foxglove_bridge: watch the run live in Foxglove on '
                       'ws://127.0.0.1:8765 (docs/foxglove.md)')
-    sweep = sub.add_parser('sweep', help='Monte Carlo / grid study in-process from a YAML file')
+    sweep = sub.add_parser('sweep', help='Monte Carlo / grid study from a YAML file on a Dask '
+                           'LocalCluster or a scheduler and workers (docs/sweeps.md)')
     sweep.add_argument('file', type=Path,
                        help='sweep file, e.g. config/sweeps/paper_comparison.yaml')
     sweep.add_argument('--out', type=Path, help='output directory (default runs/sweeps/<name>)')
-    sweep.add_argument('--jobs', type=int, help='worker processes (default: every core)')
+    sweep.add_argument('--jobs', type=int, help='LocalCluster worker processes (default: every '
+                       'core; ignored with --scheduler)')
+    sweep.add_argument('--scheduler', metavar='ADDRESS',
+                       help='a running Dask scheduler: tcp://HOST:8786 or a scheduler file')
+    sweep.add_argument('--timeout', type=float, default=10.0, metavar='S',
+                       help='seconds to wait for --scheduler (default 10)')
+    sweep.add_argument('--batch-size', type=int, metavar='B',
+                       help="runs per task (default: the sweep's batch_size, else 250)")
+    sweep.add_argument('--resume', action='store_true',
+                       help='keep the valid results already in --out and run the others')
+    sweep.add_argument('--dry-run', action='store_true',
+                       help='print the run count, tasks, engines and the time and disk '
+                       'estimate; write nothing')
+    sweep.add_argument('--bags-dir', type=Path, metavar='DIR',
+                       help='where the workers write the bags (default OUT/runs; on each '
+                       "worker's disk)")
     from auv_nacfb import benchmark, tune
     tune.add_arguments(sub.add_parser(
         'tune', help="tune every controller's free gains with the same tuner and budget on "
@@ -209,9 +225,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if getattr(args, 'handler', None) is not None:  # info, plot, compare, export, bag
             return args.handler(args)
         if args.command == 'sweep':
-            from auv_nacfb.sweep import run_sweep
-            _, rows, _ = run_sweep(args.file, args.out, args.jobs)
-            return EXIT_OK if all(r['status'] == 'ok' for r in rows) else EXIT_RUN_STOPPED
+            return _sweep(args)
     except ConfigError as exc:
         print(f'auv-nacfb: configuration error: {exc}', file=sys.stderr)
         return EXIT_USAGE
@@ -222,6 +236,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'{_prog(args)}: {_one_line(exc)}', file=sys.stderr)
         return EXIT_USAGE
     return EXIT_USAGE
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from auv_nacfb.sweep import EXIT_INTERRUPTED, SweepError, run_sweep
+    if args.batch_size is not None and args.batch_size < 1:
+        print(f'auv-nacfb sweep: --batch-size = {args.batch_size}: must be at least 1',
+              file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        outcome = run_sweep(args.file, args.out, args.jobs, scheduler=args.scheduler,
+                            batch_size=args.batch_size, resume=args.resume,
+                            dry=args.dry_run, bags_dir=args.bags_dir, timeout=args.timeout)
+    except SweepError as exc:
+        print(f'auv-nacfb sweep: {exc}', file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:   # before any task ran (cluster start-up)
+        print('auv-nacfb sweep: interrupted before any run', file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if outcome.interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if all(r['status'] == 'ok' for r in outcome.rows) else EXIT_RUN_STOPPED
 
 
 def _prog(args: argparse.Namespace) -> str:

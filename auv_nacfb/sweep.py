@@ -1,4 +1,4 @@
-"""Monte Carlo and grid studies in-process: ``auv-nacfb sweep SWEEP.yaml``.
+"""Monte Carlo and grid studies on Dask: ``auv-nacfb sweep SWEEP.yaml`` (docs/sweeps.md).
 
 A sweep file (see ``config/sweeps/paper_comparison.yaml``)::
 
@@ -11,42 +11,82 @@ A sweep file (see ``config/sweeps/paper_comparison.yaml``)::
       grid:                 # optional cartesian product, parameter -> list of values
         controller.nominal_inertia_scale: [0.7, 1.0, 1.3]
       bags: true            # one bag per run (false: metrics only)
+      batch_size: 250       # optional: at most this many runs per task (--batch-size)
 
 Every run is reproducible from the file alone: its configuration is the defaults, the
-sweep's files and overrides, the grid point, the controller and the seed. Runs are spread
-over worker processes (``--jobs``, default: every core). Output in ``--out``:
-``runs/<id>/{bag/, metrics.json}``, ``runs.csv`` (one row per run) and ``summary.md`` /
-``summary.csv`` (mean, std and worst of each KPI per controller and grid point).
+sweep's files and overrides, the grid point, the controller and the seed. The runs are
+grouped into TASKS (up to ``batch_size`` runs of equal :func:`batch_key`), one Dask future
+each, on a ``distributed.LocalCluster`` of ``--jobs`` processes or on the cluster of
+``--scheduler ADDRESS``. Output in ``--out``:
+
+* ``sweep.json``: the manifest, written first (the definition's hash over the normalised
+  sweep file and every run's resolved configuration, the run count, the package version);
+* ``results.csv``: one row per run (run_id, run_hash, controller, seed, grid values,
+  status, every KPI; floats written with ``repr``), appended (flushed and fsync'ed) as each
+  task finishes, rewritten in the sweep's run order at the end; no wall-clock column, so
+  two sweeps of one definition give identical tables;
+* ``results.parquet``: the same table (pyarrow), written at the end and on an interrupt;
+* ``tasks.csv``: where and how long each task ran (worker address, wall s, attempt);
+* ``summary.md`` / ``summary.csv`` and figures; with ``bags``: ``runs/<id>/{bag/,
+  metrics.json}`` (or under ``--bags-dir``, on each worker's disk).
+
+``--resume`` keeps the rows of an interrupted sweep whose run_id and run_hash match and
+that parse, and runs the others.
 """
 
 from __future__ import annotations
 
+import copy
 import csv
+import io
 import itertools
 import json
 import math
 import os
+import shutil
+import signal
 import sys
 import time
-from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from collections.abc import Callable, Hashable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
+from auv_nacfb import __version__
+from auv_nacfb.bag.files import describe_os_error
+from auv_nacfb.core import closed_loop
 from auv_nacfb.core import validate as cv
 from auv_nacfb.core.controllers import CONTROLLER_TYPES
 from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.core.scenario import Scenario
 
-#: KPIs summarised per group: (name in runs.csv, how 'worst' is taken).
+#: KPIs summarised per group: (name in results.csv, how 'worst' is taken).
 SUMMARY_KPIS = (
     ('convergence_time_s', max), ('rms_s_m', max), ('rms_e_m', max), ('rms_h_m', max),
     ('rms_theta_e_deg', max), ('rms_psi_e_deg', max), ('rms_course_error_deg', max),
     ('max_abs_e_m', max), ('max_abs_h_m', max), ('energy_tau_u_N2s', max),
     ('saturated_fraction_after_30s', max),
 )
+#: The KPI columns of the results table, in order (what :func:`_flat_kpis` returns).
+KPI_COLUMNS = tuple(name for name, _ in SUMMARY_KPIS)
+#: Runs per task when neither ``--batch-size`` nor the sweep's ``batch_size`` says.
+DEFAULT_BATCH_SIZE = 250
+#: Seconds to wait for a scheduler given with ``--scheduler`` before giving up.
+DEFAULT_CONNECT_TIMEOUT_S = 10.0
+#: Seconds between two looks at the cluster's workers while tasks run (a worker leaving).
+POLL_S = 0.2
+#: Exit code of an interrupted sweep (128 + SIGINT, what a shell reports for Ctrl-C).
+EXIT_INTERRUPTED = 128 + signal.SIGINT
+RESULTS_CSV = 'results.csv'
+RESULTS_PARQUET = 'results.parquet'
+TASKS_CSV = 'tasks.csv'
+MANIFEST = 'sweep.json'
+TASK_COLUMNS = ('session', 'task', 'runs', 'worker', 'wall_s', 'attempt')
+
+
+class SweepError(Exception):
+    """A sweep cannot start or go on; the message is the one line ``auv-nacfb`` prints."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +101,53 @@ class RunSpec:
     overrides: tuple[str, ...]
 
 
+@dataclass(frozen=True)
+class Run:
+    """A run with its resolved configuration and ``run_hash`` (what a worker needs)."""
+
+    spec: RunSpec
+    config: dict
+    run_hash: str
+
+
+@dataclass
+class Sweep:
+    """An expanded sweep: every run resolved, the definition hashed."""
+
+    path: Path
+    name: str
+    runs: list[Run]
+    bags: bool
+    batch_size: int
+    grid_keys: list[str]
+    definition_sha256: str
+
+    @property
+    def columns(self) -> list[str]:
+        """The results table's columns."""
+        return ['run_id', 'run_hash', 'controller', 'seed', *self.grid_keys, 'status',
+                *KPI_COLUMNS]
+
+
+# --- the engine seam: the lead replaces these bodies by the batched engine -----------------
+
+def simulate_batch(scenarios: list[Scenario]) -> list[closed_loop.RunResult]:
+    """Simulate every scenario of one task (scenarios of equal :func:`batch_key`)."""
+    return [closed_loop.run(s) for s in scenarios]
+
+
+def batch_key(scenario: Scenario) -> Hashable:
+    """Return what runs must share to be simulated together (one task)."""
+    return (scenario.controller_type, scenario.sim.dt, scenario.sim.n_steps)
+
+
+def engine_of(scenario: Scenario) -> str:
+    """Name the engine :func:`simulate_batch` uses for ``scenario``."""
+    return 'scalar'
+
+
+# --- the sweep file ----------------------------------------------------------------------------
+
 def _seeds(sec: Mapping) -> list[int]:
     seeds = sec.get('seeds', [0])
     if isinstance(seeds, Mapping):
@@ -68,20 +155,25 @@ def _seeds(sec: Mapping) -> list[int]:
         count = cv.integer(seeds, 'count', 'sweep.seeds', low=1, high=100000)
         return list(range(first, first + count))
     if not isinstance(seeds, list) or not seeds:
-        raise ConfigError('sweep.seeds', seeds, 'must be a list of integers or {first, count}')
+        raise ConfigError('sweep.seeds', seeds, 'must be a non-empty list of integers or '
+                          '{first, count}')
     return [cv.integer({f'seeds[{i}]': s}, f'seeds[{i}]', 'sweep') for i, s in enumerate(seeds)]
 
 
-def load_sweep(path: str | Path) -> tuple[str, list[RunSpec], bool]:
-    """Read and validate a sweep file: (name, runs, write_bags)."""
-    path = Path(path)
+def _read_section(path: Path) -> dict:
     if not path.is_file():
         raise ConfigError('sweep', str(path), 'file not found')
     try:
         doc = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise ConfigError('sweep', str(path), f'is not valid YAML ({exc})') from exc
-    sec = cv.section(doc or {}, 'sweep')
+    return dict(cv.section(doc or {}, 'sweep'))
+
+
+def load_sweep(path: str | Path) -> tuple[str, list[RunSpec], bool]:
+    """Read and validate a sweep file: (name, runs, write_bags)."""
+    path = Path(path)
+    sec = _read_section(path)
     name = str(sec.get('name', path.stem))
     files = sec.get('config', []) or []
     if not isinstance(files, list):
@@ -98,9 +190,13 @@ def load_sweep(path: str | Path) -> tuple[str, list[RunSpec], bool]:
     if not isinstance(controllers, list) or not controllers:
         raise ConfigError('sweep.controllers', controllers, 'must be a non-empty list')
     grid = sec.get('grid', {}) or {}
-    if not isinstance(grid, Mapping) or not all(isinstance(v, list) and v
-                                                for v in grid.values()):
+    if not isinstance(grid, Mapping):
         raise ConfigError('sweep.grid', grid, 'must map parameter names to non-empty lists')
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f'sweep.grid.{key}', values,
+                              'must be a non-empty list of values (an empty list gives zero '
+                              'runs)')
     bags = sec.get('bags', True)
     if not isinstance(bags, bool):
         raise ConfigError('sweep.bags', bags, 'must be true or false')
@@ -115,7 +211,76 @@ def load_sweep(path: str | Path) -> tuple[str, list[RunSpec], bool]:
                 overrides = (*base, *(f'{k}={json.dumps(v)}' for k, v in point),
                              f'controller.type={controller}', f'sim.seed={seed}')
                 runs.append(RunSpec(run_id, controller, seed, point, files, overrides))
+    if not runs:
+        raise ConfigError('sweep', str(path), 'has zero runs')
+    ids = [r.run_id for r in runs]
+    if len(set(ids)) != len(ids):
+        twice = next(i for i in ids if ids.count(i) > 1)
+        raise ConfigError('sweep', str(path), f'gives two runs the id {twice!r} (repeated '
+                          'seeds or grid values?)')
     return name, runs, bags
+
+
+def run_hash(config: Mapping, controller: str, seed: int) -> str:
+    """Return the SHA-256 of a run's resolved configuration, controller and seed."""
+    from auv_nacfb.config import config_sha256
+    return config_sha256({'config': config, 'controller': controller, 'seed': seed})
+
+
+def expand_sweep(path: str | Path, batch_size: int | None = None) -> Sweep:
+    """Read a sweep file and resolve every run's configuration.
+
+    ``resolve_config`` (about 18 ms) runs once per (grid point, controller); each seed's
+    configuration is a deep copy with ``sim.seed`` set, equal to resolving the run's own
+    override list (test_sweep_store checks it). Every group's configuration is validated
+    into a Scenario here, before anything is written.
+    """
+    from auv_nacfb.config import config_sha256, resolve_config
+    path = Path(path)
+    name, specs, bags = load_sweep(path)
+    sec = _read_section(path)
+    if batch_size is None:
+        batch_size = sec.get('batch_size', DEFAULT_BATCH_SIZE)
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        raise ConfigError('sweep.batch_size', batch_size, 'must be a positive integer')
+    resolved: dict[tuple, dict] = {}
+    runs = []
+    for spec in specs:
+        group = (spec.config_files, spec.overrides[:-1])   # all but 'sim.seed=N'
+        if group not in resolved:
+            config = resolve_config(spec.config_files, spec.overrides[:-1])
+            Scenario.from_config(config)
+            resolved[group] = config
+        config = copy.deepcopy(resolved[group])
+        config['sim']['seed'] = spec.seed
+        runs.append(Run(spec, config, run_hash(config, spec.controller, spec.seed)))
+    sec.pop('batch_size', None)    # how runs are grouped does not change a result
+    definition = config_sha256({'sweep': sec,
+                                'runs': [[r.spec.run_id, r.run_hash] for r in runs]})
+    grid_keys = sorted({k for r in runs for k, _ in r.spec.point})
+    return Sweep(path, name, runs, bags, batch_size, grid_keys, definition)
+
+
+# --- a task: what a worker runs ----------------------------------------------------------------
+
+def plan_tasks(runs: Sequence[Run], batch_size: int, bags_dir: str | None) -> list[dict]:
+    """Group runs of equal :func:`batch_key` into tasks of at most ``batch_size`` runs.
+
+    A task is plain data (resolved configurations, no file paths to read): a worker on
+    another machine has none of the client's files.
+    """
+    groups: dict[Hashable, list[Run]] = {}
+    for run in runs:
+        groups.setdefault(batch_key(Scenario.from_config(run.config)), []).append(run)
+    tasks = []
+    for members in groups.values():
+        for start in range(0, len(members), batch_size):
+            tasks.append({'task': len(tasks), 'bags_dir': bags_dir, 'version': __version__,
+                          'runs': [{'run_id': r.spec.run_id, 'controller': r.spec.controller,
+                                    'seed': r.spec.seed, 'point': list(r.spec.point),
+                                    'config': r.config, 'run_hash': r.run_hash}
+                                   for r in members[start:start + batch_size]]})
+    return tasks
 
 
 def _flat_kpis(kpi: Mapping) -> dict[str, float | None]:
@@ -132,30 +297,276 @@ def _flat_kpis(kpi: Mapping) -> dict[str, float | None]:
     }
 
 
-def execute(spec: RunSpec, out: str, write_bag: bool) -> dict:
-    """Run one sweep member (in a worker process) and write its directory."""
-    from auv_nacfb.config import resolve_config
-    from auv_nacfb.core.closed_loop import run
+def execute_task(task: Mapping) -> list[dict]:
+    """Run one task (on a worker): simulate its runs together, return one row per run.
+
+    The metrics are those of ``auv-nacfb sim``: ``metrics_document`` of each run's log.
+    With ``task['bags_dir']`` each run writes ``<bags_dir>/<run_id>/{bag/, metrics.json}``
+    on the worker's disk.
+    """
+    from auv_nacfb.config import config_sha256
     from auv_nacfb.core.metrics import kpi_settings_from_config
     from auv_nacfb.experiment import metrics_document
-    from auv_nacfb.provenance import run_metadata
+    from auv_nacfb.provenance import git_revision
+    from auv_nacfb.provenance import run_metadata as full_metadata
+    members = task['runs']
+    scenarios = [Scenario.from_config(m['config']) for m in members]
+    results = simulate_batch(scenarios)
+    revision = git_revision()
+    rows = []
+    for member, scenario, result in zip(members, scenarios, results, strict=True):
+        metadata = {'package_version': __version__, 'git_revision': revision,
+                    'controller': member['controller'], 'seed': scenario.sim.seed,
+                    'dt_s': scenario.sim.dt, 'config_sha256': config_sha256(member['config']),
+                    'status': result.status}
+        metrics = metrics_document(result.log, metadata, scenario.vehicle.tau_max,
+                                   kpi_settings_from_config(member['config']))
+        if task.get('bags_dir'):
+            from auv_nacfb.bag.writer import write_run_bag
+            run_dir = Path(task['bags_dir']) / member['run_id']
+            run_dir.mkdir(parents=True, exist_ok=True)
+            meta = full_metadata(scenario, member['controller'], result.status,
+                                 source='auv-nacfb sweep')
+            write_run_bag(run_dir / 'bag', result.log, scenario.desired_path_points(), meta)
+            metrics['grid_point'] = dict(member['point'])
+            (run_dir / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
+        kpis = {k: None if v is None else float(v)
+                for k, v in _flat_kpis(metrics['kpi']).items()}
+        rows.append({'run_id': member['run_id'], 'run_hash': member['run_hash'],
+                     'controller': member['controller'], 'seed': member['seed'],
+                     **dict(member['point']), 'status': result.status, **kpis})
+    return rows
+
+
+def run_task_on_worker(task: Mapping) -> dict:
+    """Run :func:`execute_task` and say where and how long (the Dask future's function)."""
     t0 = time.perf_counter()
-    config = resolve_config(spec.config_files, spec.overrides)
-    scenario = Scenario.from_config(config)
-    result = run(scenario)
-    run_dir = Path(out) / 'runs' / spec.run_id
-    run_dir.mkdir(parents=True, exist_ok=True)
-    metadata = run_metadata(scenario, spec.controller, result.status, source='auv-nacfb sweep')
-    if write_bag:
-        from auv_nacfb.bag.writer import write_run_bag
-        write_run_bag(run_dir / 'bag', result.log, scenario.desired_path_points(), metadata)
-    metrics = metrics_document(result.log, metadata, scenario.vehicle.tau_max,
-                               kpi_settings_from_config(config))
-    metrics['grid_point'] = dict(spec.point)
-    (run_dir / 'metrics.json').write_text(json.dumps(metrics, indent=2) + '\n')
-    return {'run_id': spec.run_id, 'controller': spec.controller, 'seed': spec.seed,
-            **{k: v for k, v in spec.point}, 'status': result.status,
-            'wall_s': round(time.perf_counter() - t0, 3), **_flat_kpis(metrics['kpi'])}
+    rows = execute_task(task)
+    try:
+        from distributed import get_worker
+        worker = get_worker().address
+    except (ImportError, ValueError):
+        worker = 'local'
+    return {'task': task['task'], 'rows': rows, 'worker': worker,
+            'wall_s': time.perf_counter() - t0}
+
+
+def _worker_version() -> str:
+    from auv_nacfb import __version__ as version
+    return version
+
+
+# --- the results table -------------------------------------------------------------------------
+
+def format_cell(value: object) -> str:
+    """Write one cell: floats with ``repr`` (exact round trip), None empty, str as is."""
+    if value is None:
+        return ''
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        return value
+    return json.dumps(value)
+
+
+def _csv_line(cells: Sequence[str]) -> str:
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator='\n').writerow(cells)
+    return buffer.getvalue()
+
+
+def _parse_float(text: str) -> float | None:
+    return None if text == '' else float(text)
+
+
+def _fsync_write(path: Path, text: str, mode: str) -> None:
+    with path.open(mode, newline='') as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+class ResultsTable:
+    """The results table of one sweep: ``results.csv`` appended per task, Parquet at the end.
+
+    Rows are kept by run_id; the CSV is written in completion order while the sweep runs
+    and rewritten in the sweep's run order by :meth:`finish` (and Parquet beside it).
+    """
+
+    def __init__(self, out: Path, sweep: Sweep, stream=sys.stdout) -> None:
+        self.out = out
+        self.path = out / RESULTS_CSV
+        self.columns = sweep.columns
+        self.order = {r.spec.run_id: i for i, r in enumerate(sweep.runs)}
+        self.runs = {r.spec.run_id: r for r in sweep.runs}
+        self.rows: dict[str, dict] = {}
+        self.cells: dict[str, list[str]] = {}
+        self.stream = stream
+
+    def create(self) -> None:
+        """Start an empty table (the header line)."""
+        _fsync_write(self.path, _csv_line(self.columns), 'w')
+
+    def append(self, rows: Sequence[Mapping]) -> list[dict]:
+        """Add the rows of one finished task; return those that were new.
+
+        A run_id delivered twice is refused: the same cells again are logged and ignored,
+        different cells raise SweepError and the table keeps the first. The new rows are
+        written in one write, flushed and fsync'ed, so a crash leaves at most one cut line
+        (dropped by :meth:`load`).
+        """
+        new, lines = [], []
+        for row in rows:
+            run_id = row['run_id']
+            if run_id not in self.order:
+                raise SweepError(f'a result for run {run_id!r}, which is not in this sweep')
+            cells = [format_cell(row.get(c)) for c in self.columns]
+            if run_id in self.cells or any(run_id == r['run_id'] for r in new):
+                first = self.cells.get(run_id) or next(
+                    [format_cell(r.get(c)) for c in self.columns] for r in new
+                    if r['run_id'] == run_id)
+                if first == cells:
+                    print(f'run {run_id} delivered twice with the same result: the second '
+                          'ignored', file=self.stream)
+                    continue
+                raise SweepError(f'run {run_id} delivered twice with different results '
+                                 f'(run_hash {cells[1][:12]}): the table keeps the first')
+            new.append(dict(row))
+            lines.append(_csv_line(cells))
+        if lines:
+            self._write(''.join(lines))
+        for row in new:
+            self.rows[row['run_id']] = row
+            self.cells[row['run_id']] = [format_cell(row.get(c)) for c in self.columns]
+        return new
+
+    def _write(self, text: str) -> None:
+        _fsync_write(self.path, text, 'a')
+
+    def load(self) -> tuple[int, int]:
+        """Read an interrupted sweep's table: keep the rows that match and parse.
+
+        A row is kept when its run_id is a run of this sweep, its run_hash is that run's,
+        its identifying cells are the run's and every KPI parses; a last line without its
+        newline (cut mid-write) is dropped. Returns (kept, dropped); the file is then
+        rewritten with the kept rows only.
+        """
+        text = self.path.read_text() if self.path.is_file() else ''
+        lines = text.split('\n')
+        cut = lines.pop() != ''          # the text after the last newline: a cut row
+        dropped = int(cut)
+        if not lines or next(csv.reader([lines[0]]), None) != self.columns:
+            dropped += max(len(lines) - 1, 0)
+            lines = []
+        for line in lines[1:]:
+            row = self._parse(line)
+            if row is None or row['run_id'] in self.rows:
+                dropped += 1
+                continue
+            self.rows[row['run_id']] = row
+            self.cells[row['run_id']] = [format_cell(row.get(c)) for c in self.columns]
+        self._rewrite()
+        return len(self.rows), dropped
+
+    def _parse(self, line: str) -> dict | None:
+        try:
+            cells = next(csv.reader([line]))
+        except (csv.Error, StopIteration):
+            return None
+        if len(cells) != len(self.columns):
+            return None
+        values = dict(zip(self.columns, cells, strict=True))
+        run = self.runs.get(values['run_id'])
+        if run is None or values['run_hash'] != run.run_hash or not values['status']:
+            return None
+        spec = run.spec
+        row = {'run_id': spec.run_id, 'run_hash': run.run_hash,
+               'controller': spec.controller, 'seed': spec.seed, **dict(spec.point),
+               'status': values['status']}
+        if any(format_cell(row[c]) != values[c] for c in self.columns[:4 + len(spec.point)]):
+            return None
+        try:
+            row.update({k: _parse_float(values[k]) for k in KPI_COLUMNS})
+        except ValueError:
+            return None
+        return row
+
+    def sorted_rows(self) -> list[dict]:
+        """Return the rows in the sweep's run order."""
+        return sorted(self.rows.values(), key=lambda r: self.order[r['run_id']])
+
+    def _rewrite(self) -> None:
+        """Replace results.csv by the rows in run order (a temporary file renamed)."""
+        tmp = self.path.with_name(f'.{self.path.name}.tmp')
+        body = ''.join(_csv_line(self.cells[r['run_id']]) for r in self.sorted_rows())
+        _fsync_write(tmp, _csv_line(self.columns) + body, 'w')
+        os.replace(tmp, self.path)
+
+    def finish(self) -> None:
+        """Write results.csv in run order and results.parquet beside it."""
+        self._rewrite()
+        write_parquet(self.out / RESULTS_PARQUET, self.columns, self.sorted_rows())
+
+
+def write_parquet(path: Path, columns: Sequence[str], rows: Sequence[Mapping]) -> None:
+    """Write ``rows`` as a Parquet table (pyarrow; KPI columns float64, nulls for None)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    arrays = []
+    for name in columns:
+        values = [row.get(name) for row in rows]
+        if name in KPI_COLUMNS:
+            arrays.append(pa.array(values, type=pa.float64()))
+        elif name == 'seed':
+            arrays.append(pa.array(values, type=pa.int64()))
+        else:
+            try:
+                arrays.append(pa.array(values))
+            except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed grid values: as text
+                arrays.append(pa.array([format_cell(v) for v in values], type=pa.string()))
+    table = pa.Table.from_arrays(arrays, names=list(columns))
+    tmp = path.with_name(f'.{path.name}.tmp')
+    pq.write_table(table, tmp)
+    os.replace(tmp, path)
+
+
+def read_manifest(out: Path) -> dict | None:
+    """Return ``OUT/sweep.json`` as a dict, None if absent; SweepError if unreadable."""
+    path = out / MANIFEST
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SweepError(f'{path} is not a sweep manifest ({exc}); choose another --out') \
+            from exc
+
+
+def write_manifest(out: Path, sweep: Sweep) -> None:
+    """Write ``OUT/sweep.json``: the definition hash, run count and package version."""
+    doc = {'name': sweep.name, 'definition_sha256': sweep.definition_sha256,
+           'runs': len(sweep.runs), 'package_version': __version__,
+           'sweep_file': str(sweep.path.resolve()), 'grid_keys': sweep.grid_keys,
+           'run_hashes': {r.spec.run_id: r.run_hash for r in sweep.runs}}
+    tmp = out / f'.{MANIFEST}.tmp'
+    _fsync_write(tmp, json.dumps(doc, indent=1) + '\n', 'w')
+    os.replace(tmp, out / MANIFEST)
+
+
+def check_out(out: Path, sweep: Sweep, resume: bool) -> None:
+    """Refuse an OUT that holds another sweep, or this one's results without --resume."""
+    manifest = read_manifest(out)
+    if manifest is not None and manifest.get('definition_sha256') != sweep.definition_sha256:
+        raise SweepError(f'{out} holds the results of a different sweep definition '
+                         f"({str(manifest.get('definition_sha256'))[:12]}, this one "
+                         f'{sweep.definition_sha256[:12]}); choose another --out')
+    holds = manifest is not None or (out / RESULTS_CSV).exists() or (out / 'runs.csv').exists()
+    if holds and not resume:
+        raise SweepError(f'{out} already holds a sweep; resume it with --resume or choose '
+                         'another --out')
+    if resume and manifest is None and holds:
+        raise SweepError(f'{out} holds results without a {MANIFEST}: cannot tell which '
+                         'sweep they belong to; choose another --out')
 
 
 def summarise(rows: Sequence[Mapping], grid_keys: Sequence[str]) -> list[dict]:
@@ -216,40 +627,338 @@ def write_csv(path: Path, rows: Sequence[Mapping]) -> None:
         writer.writerows(rows)
 
 
+# --- the report seam: helper `report` writes auv_nacfb/sweep_report.py -------------------------
+
+try:
+    from auv_nacfb import sweep_report as _report
+except ImportError:   # until sweep_report lands: the same signatures, plain and rough
+    class _StubEstimate(tuple):
+        """(seconds, disk_bytes) of a sweep (stub)."""
+
+        seconds = property(lambda self: self[0])
+        disk_bytes = property(lambda self: self[1])
+
+    class _StubProgress:
+        def __init__(self, total: int, stream=sys.stderr) -> None:
+            self.total, self.stream = total, stream
+
+        def update(self, done: int) -> None:
+            print(f'[{done}/{self.total}]', file=self.stream, flush=True)
+
+        def close(self) -> None:
+            pass
+
+    class _report:   # noqa: N801 - stands in for the module
+        Progress = _StubProgress
+
+        @staticmethod
+        def write_figures(rows, grid_keys, out):
+            return []
+
+        @staticmethod
+        def estimate(n_runs, n_steps, bags, workers, engine):
+            # rough: 15 us per scalar run-step, 100 bytes per bag row, 1 kB per table row
+            return _StubEstimate((n_runs * n_steps * 15e-6 / max(workers, 1),
+                                  n_runs * (1000 + (100 * n_steps if bags else 0))))
+
+
+# --- running a sweep ---------------------------------------------------------------------------
+
+@dataclass
+class SweepOutcome:
+    """What :func:`run_sweep` did: the table's rows in run order, what it ran and skipped."""
+
+    out: Path
+    rows: list[dict]
+    table: list[dict]
+    ran: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    interrupted: bool = False
+    tasks: list[dict] = field(default_factory=list)
+
+
+def _connect(scheduler: str | None, jobs: int,
+             timeout: float) -> tuple[object, Callable[[], None]]:
+    """Return a Dask client and the function that closes it (and its LocalCluster)."""
+    from distributed import Client, LocalCluster
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+
+        def close() -> None:
+            client.close()
+            cluster.close()
+        return client, close
+    try:
+        if Path(scheduler).is_file():
+            client = Client(scheduler_file=scheduler, timeout=timeout)
+        else:
+            client = Client(scheduler, timeout=timeout)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SweepError(f'cannot reach the Dask scheduler {scheduler} within {timeout:g} s '
+                         f'({type(exc).__name__}); start it (docs/sweeps.md) or check the '
+                         'address') from None
+    return client, client.close
+
+
+def check_worker_versions(client) -> None:
+    """Refuse workers that run another auv_nacfb version than this client."""
+    for address, version in sorted(client.run(_worker_version).items()):
+        if version != __version__:
+            raise SweepError(f'worker {address} runs auv_nacfb {version}, this client '
+                             f'{__version__}: install the same version on every machine '
+                             '(docs/sweeps.md)')
+
+
+def _ids(ids: Sequence[str], shown: int = 10) -> str:
+    more = f' ... (+{len(ids) - shown})' if len(ids) > shown else ''
+    return ', '.join(ids[:shown]) + more
+
+
+def _existing_parent(path: Path) -> Path:
+    path = path.resolve()
+    while not path.exists():
+        path = path.parent
+    return path
+
+
+def _next_session(out: Path) -> int:
+    path = out / TASKS_CSV
+    if not path.is_file():
+        return 1
+    with path.open(newline='') as f:
+        sessions = [int(r['session']) for r in csv.DictReader(f)
+                    if r.get('session', '').isdigit()]
+    return max(sessions, default=0) + 1
+
+
+def dry_run(sweep: Sweep, jobs: int, stream=sys.stdout) -> None:
+    """Print the run count, tasks, the engine of each group and the estimate; write nothing."""
+    tasks = plan_tasks(sweep.runs, sweep.batch_size, None)
+    engines: dict[str, int] = {}
+    for task in tasks:
+        engine = engine_of(Scenario.from_config(task['runs'][0]['config']))
+        engines[engine] = engines.get(engine, 0) + len(task['runs'])
+    n_steps = max(Scenario.from_config(r.config).sim.n_steps for r in sweep.runs)
+    est = _report.estimate(len(sweep.runs), n_steps, sweep.bags, jobs,
+                           max(engines, key=engines.get))
+    print(f'sweep {sweep.name}: {len(sweep.runs)} runs in {len(tasks)} task(s) of at most '
+          f'{sweep.batch_size} runs, definition {sweep.definition_sha256[:12]}', file=stream)
+    for engine, count in engines.items():
+        print(f'  engine {engine}: {count} runs', file=stream)
+    print(f'  estimated {est.seconds:.0f} s on {jobs} worker(s), '
+          f'{est.disk_bytes / 1e6:.1f} MB on disk (bags {"on" if sweep.bags else "off"})',
+          file=stream)
+    print('dry run: nothing written', file=stream)
+
+
 def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None = None,
-              stream=sys.stdout) -> tuple[Path, list[dict], list[dict]]:
-    """Run every member of a sweep, print progress, write runs.csv and the summary."""
-    name, runs, bags = load_sweep(path)
-    for spec in runs[:1] + runs[-1:]:  # validate before anything runs or is written
-        from auv_nacfb.config import resolve_config
-        Scenario.from_config(resolve_config(spec.config_files, spec.overrides))
-    out = Path(out) if out else Path('runs') / 'sweeps' / name
-    if (out / 'runs.csv').exists():
-        raise FileExistsError(f'{out} already holds a sweep; choose another --out')
-    out.mkdir(parents=True, exist_ok=True)
+              stream=sys.stdout, *, scheduler: str | None = None,
+              batch_size: int | None = None, resume: bool = False, dry: bool = False,
+              bags_dir: str | Path | None = None,
+              timeout: float = DEFAULT_CONNECT_TIMEOUT_S, client=None,
+              on_task: Callable[[dict], None] | None = None,
+              progress_stream=sys.stderr) -> SweepOutcome:
+    """Run a sweep on Dask; write the manifest, the results table, tasks.csv and summary.
+
+    Parameters
+    ----------
+    path : str or Path
+        The sweep file.
+    out : str or Path, optional
+        Output directory (default ``runs/sweeps/<name>``).
+    jobs : int, optional
+        Worker processes of the LocalCluster (default: every core); ignored with
+        ``scheduler`` or ``client``.
+    scheduler : str, optional
+        ``tcp://host:port`` or a scheduler file of a running Dask scheduler.
+    batch_size : int, optional
+        Runs per task (default the sweep's ``batch_size``, else 250).
+    resume : bool
+        Keep the valid rows of ``out`` (same definition) and run the others.
+    dry : bool
+        Print the plan and the estimate; write nothing.
+    bags_dir : str or Path, optional
+        Where the workers write the bags (default ``out/runs``); used when the sweep has
+        ``bags: true``.
+    timeout : float
+        Seconds to wait for ``scheduler``.
+    client : distributed.Client, optional
+        Use this client (not closed here) instead of starting or reaching a cluster.
+    on_task : callable, optional
+        Called with each finished task's result (``task``, ``rows``, ``worker``, ``wall_s``).
+
+    Returns
+    -------
+    SweepOutcome
+        ``interrupted`` after a Ctrl-C (the table then holds the rows done).
+
+    Raises
+    ------
+    ConfigError, SweepError
+        Bad sweep file, unknown parameter, zero runs, OUT holding another sweep (or this
+        one without ``resume``), not enough disk, unreachable scheduler, workers of another
+        version, a write that failed: nothing written or overwritten before the error.
+
+    """
+    sweep = expand_sweep(path, batch_size)
+    out = Path(out) if out else Path('runs') / 'sweeps' / sweep.name
     jobs = jobs or os.cpu_count() or 1
-    grid_keys = sorted({k for spec in runs for k, _ in spec.point})
-    rows: list[dict] = []
-    t0 = time.perf_counter()
-    print(f'sweep {name}: {len(runs)} runs on {jobs} worker(s) -> {out}', file=stream)
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(execute, spec, str(out), bags): spec for spec in runs}
-        for done, future in enumerate(as_completed(futures), 1):
-            row = future.result()
-            rows.append(row)
-            conv = row['convergence_time_s']
-            print(f"[{done:{len(str(len(runs)))}d}/{len(runs)}] {row['run_id']}: "
-                  f"{row['status']}, convergence {'never' if conv is None else f'{conv:.1f} s'}"
-                  f", rms e {row['rms_e_m']:.3f} m, {time.perf_counter() - t0:.0f} s elapsed",
-                  file=stream, flush=True)
-    rows.sort(key=lambda r: r['run_id'])
-    table = summarise(rows, grid_keys)
-    write_csv(out / 'runs.csv', rows)
-    write_csv(out / 'summary.csv', table)
+    if dry:
+        dry_run(sweep, jobs, stream)
+        return SweepOutcome(out, [], [])
+    check_out(out, sweep, resume)
+    table = ResultsTable(out, sweep, stream)
+    if resume and table.path.is_file():
+        kept, dropped = table.load()
+        print(f'resume: {kept} run(s) already done and valid, skipped: '
+              f'{_ids(sorted(table.rows, key=table.order.get))}; {dropped} row(s) dropped',
+              file=stream)
+    todo = [r for r in sweep.runs if r.spec.run_id not in table.rows]
+    skipped = [r.spec.run_id for r in sweep.runs if r.spec.run_id in table.rows]
+    if resume:
+        print(f'resume: running {len(todo)} run(s): {_ids([r.spec.run_id for r in todo])}',
+              file=stream)
+    n_steps = max((Scenario.from_config(r.config).sim.n_steps for r in todo), default=0)
+    engine = engine_of(Scenario.from_config(todo[0].config)) if todo else 'scalar'
+    need = _report.estimate(len(todo), n_steps, sweep.bags, jobs, engine).disk_bytes
+    free = shutil.disk_usage(_existing_parent(out)).free
+    if need > free:
+        raise SweepError(f'--out {out}: the sweep needs about {need / 1e6:.1f} MB, '
+                         f'{free / 1e6:.1f} MB free; free space or choose another --out')
+    own = client is None
+    close: Callable[[], None] = lambda: None   # noqa: E731
+    if todo and own:
+        client, close = _connect(scheduler, jobs, timeout)
+    try:
+        if todo:
+            check_worker_versions(client)
+        out.mkdir(parents=True, exist_ok=True)
+        write_manifest(out, sweep)
+        if table.path.is_file():
+            table._rewrite()
+        else:
+            table.create()
+        bags = None
+        if sweep.bags:
+            bags = str(Path(bags_dir).resolve() if bags_dir else (out / 'runs').resolve())
+        tasks = plan_tasks(todo, sweep.batch_size, bags)
+        n_workers = len(client.scheduler_info(n_workers=-1)['workers']) if todo else 0
+        where = scheduler or ('the given client' if not own else 'a LocalCluster')
+        print(f'sweep {sweep.name}: {len(todo)} runs in {len(tasks)} task(s) on {n_workers} '
+              f'worker(s) of {where} -> {out}', file=stream, flush=True)
+        t0 = time.perf_counter()
+        interrupted, done_tasks = _gather(client, tasks, table, sweep, out, stream,
+                                          on_task, progress_stream)
+    finally:
+        close()
+    if interrupted:
+        table.finish()
+        print(f'interrupted: {len(table.rows)} of {len(sweep.runs)} runs done; resume with: '
+              f'auv-nacfb sweep {sweep.path} --out {out} --resume', file=stream, flush=True)
+        return SweepOutcome(out, table.sorted_rows(), [], [r.spec.run_id for r in todo
+                                                           if r.spec.run_id in table.rows],
+                            skipped, True, done_tasks)
+    table.finish()
+    rows = table.sorted_rows()
+    summary = summarise(rows, sweep.grid_keys)
+    write_csv(out / 'summary.csv', summary)
     (out / 'summary.md').write_text(
-        f'# Sweep {name}\n\n{len(runs)} runs; cells are mean ± std (worst) over seeds.\n\n'
-        + summary_markdown(table, grid_keys) + '\n')
-    print(summary_markdown(table, grid_keys), file=stream)
-    print(f'wrote {out}/summary.md, summary.csv, runs.csv '
-          f'({time.perf_counter() - t0:.1f} s)', file=stream)
-    return out, rows, table
+        f'# Sweep {sweep.name}\n\n{len(rows)} runs; cells are mean ± std (worst) over '
+        'seeds.\n\n' + summary_markdown(summary, sweep.grid_keys) + '\n')
+    figures = _report.write_figures(rows, sweep.grid_keys, out)
+    print(summary_markdown(summary, sweep.grid_keys), file=stream)
+    print(f'wrote {out}/{RESULTS_CSV}, {RESULTS_PARQUET}, {TASKS_CSV}, summary.md, '
+          f'summary.csv, {len(figures)} figure(s) ({time.perf_counter() - t0:.1f} s)',
+          file=stream)
+    return SweepOutcome(out, rows, summary, [r.spec.run_id for r in todo], skipped, False,
+                        done_tasks)
+
+
+def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: Path, stream,
+            on_task, progress_stream) -> tuple[bool, list[dict]]:
+    """Submit one future per task and take the results as they complete.
+
+    Returns (interrupted, the task records of tasks.csv). Polls the cluster's workers while
+    waiting: a worker that leaves is named with the tasks it had in flight (Dask runs them
+    again elsewhere, ``distributed.scheduler.allowed-failures`` times).
+    """
+    import uuid
+
+    from distributed import as_completed
+    session = _next_session(out)
+    tasks_path = out / TASKS_CSV
+    if not tasks_path.is_file():
+        _fsync_write(tasks_path, _csv_line(TASK_COLUMNS), 'w')
+    token = uuid.uuid4().hex[:8]
+    futures, key_task = [], {}
+    for task in tasks:
+        key = f'auv-nacfb-sweep-{token}-task{task["task"]}'
+        futures.append(client.submit(run_task_on_worker, task, key=key, pure=False))
+        key_task[key] = task['task']
+    attempts = {t['task']: 1 for t in tasks}
+    finished: set[int] = set()
+    records: list[dict] = []
+    progress = _report.Progress(sum(len(t['runs']) for t in tasks), stream=progress_stream)
+    runs_done = 0
+    workers = set(client.scheduler_info(n_workers=-1)['workers'])
+    processing = client.processing()
+    last_poll = time.monotonic()
+
+    def poll() -> None:
+        nonlocal workers, processing, last_poll
+        now = set(client.scheduler_info(n_workers=-1)['workers'])
+        for address in sorted(workers - now):
+            lost = sorted(key_task[str(k)] for k in processing.get(address, ())
+                          if str(k) in key_task and key_task[str(k)] not in finished)
+            for t in lost:
+                attempts[t] += 1
+            print(f'worker {address} left; its tasks in flight: '
+                  f'{", ".join(map(str, lost)) or "none"} (Dask runs them again elsewhere)',
+                  file=stream, flush=True)
+        workers, processing, last_poll = now, client.processing(), time.monotonic()
+
+    ac = as_completed(futures)
+    try:
+        while not ac.is_empty():
+            if not ac.has_ready():
+                time.sleep(0.01)
+                if time.monotonic() - last_poll > POLL_S:
+                    poll()
+                continue
+            poll()
+            for future in ac.next_batch(block=False):
+                result = future.result()
+                try:
+                    table.append(result['rows'])
+                    record = {'session': session, 'task': result['task'],
+                              'runs': ' '.join(r['run_id'] for r in result['rows']),
+                              'worker': result['worker'],
+                              'wall_s': f"{result['wall_s']:.3f}",
+                              'attempt': attempts[result['task']]}
+                    _fsync_write(tasks_path, _csv_line([str(record[c])
+                                                        for c in TASK_COLUMNS]), 'a')
+                except OSError as exc:
+                    client.cancel(futures)
+                    raise SweepError(
+                        f'cannot append to {table.path}: {describe_os_error(exc)}; the '
+                        f'{len(table.rows)} rows before are kept; free space and resume with:'
+                        f' auv-nacfb sweep {sweep.path} --out {out} --resume') from None
+                finished.add(result['task'])
+                records.append(record)
+                runs_done += len(result['rows'])
+                progress.update(runs_done)
+                if on_task is not None:
+                    on_task(result)
+    except KeyboardInterrupt:
+        client.cancel(futures)
+        return True, records
+    except SweepError:
+        raise
+    except Exception:
+        client.cancel(futures)
+        raise
+    finally:
+        progress.close()
+    return False, records
