@@ -754,12 +754,12 @@ def dry_run(sweep: Sweep, jobs: int, stream=sys.stdout) -> None:
 
 
 def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None = None,
-              stream=sys.stdout, *, scheduler: str | None = None,
+              stream=None, *, scheduler: str | None = None,
               batch_size: int | None = None, resume: bool = False, dry: bool = False,
               bags_dir: str | Path | None = None,
               timeout: float = DEFAULT_CONNECT_TIMEOUT_S, client=None,
               on_task: Callable[[dict], None] | None = None,
-              progress_stream=sys.stderr) -> SweepOutcome:
+              progress_stream=None) -> SweepOutcome:
     """Run a sweep on Dask; write the manifest, the results table, tasks.csv and summary.
 
     Parameters
@@ -802,6 +802,8 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
         version, a write that failed: nothing written or overwritten before the error.
 
     """
+    stream = sys.stdout if stream is None else stream
+    progress_stream = sys.stderr if progress_stream is None else progress_stream
     sweep = expand_sweep(path, batch_size)
     out = Path(out) if out else Path('runs') / 'sweeps' / sweep.name
     jobs = jobs or os.cpu_count() or 1

@@ -1,4 +1,4 @@
-"""auv-nacfb sweep: runs, summary, reproducibility from the YAML alone, bad files."""
+"""auv-nacfb sweep: runs, bags, summary, reproducibility from the YAML alone, bad files."""
 
 import csv
 import json
@@ -6,7 +6,7 @@ import json
 import pytest
 
 from auv_nacfb.core.errors import ConfigError
-from auv_nacfb.sweep import load_sweep, run_sweep
+from auv_nacfb.sweep import SweepError, load_sweep, run_sweep
 
 SWEEP = """
 sweep:
@@ -26,8 +26,8 @@ def swept(tmp_path_factory):
     root = tmp_path_factory.mktemp('sweep')
     path = root / 'tiny.yaml'
     path.write_text(SWEEP)
-    out, rows, table = run_sweep(path, root / 'out', jobs=2)
-    return path, out, rows, table
+    outcome = run_sweep(path, root / 'out', jobs=2)
+    return path, outcome.out, outcome.rows, outcome.table
 
 
 def test_every_member_runs_and_writes_its_bag_and_metrics(swept):
@@ -61,23 +61,43 @@ def test_summary_groups_seeds_with_mean_std_and_worst(swept):
 
 
 def test_a_sweep_is_reproducible_from_its_file_alone(swept, tmp_path):
-    """The same file gives the same numbers (on one worker as on two)."""
+    """The same file gives the same table, byte for byte (on one worker as on two)."""
     path, out, rows, _ = swept
-    _, again, _ = run_sweep(path, tmp_path / 'again', jobs=1)
-    assert [r['rms_e_m'] for r in again] == [r['rms_e_m'] for r in rows]
+    again = run_sweep(path, tmp_path / 'again', jobs=1, batch_size=3)
+    assert [r['rms_e_m'] for r in again.rows] == [r['rms_e_m'] for r in rows]
+    assert (again.out / 'results.csv').read_bytes() == (out / 'results.csv').read_bytes()
+
+
+def test_the_table_equals_runs_done_alone(swept):
+    """Each row's KPIs are those of the scalar run of its resolved configuration."""
+    from auv_nacfb.config import resolve_config
+    from auv_nacfb.core.closed_loop import run
+    from auv_nacfb.core.metrics import compute_kpis, kpi_settings_from_config
+    from auv_nacfb.core.scenario import Scenario
+    path, out, rows, _ = swept
+    _, specs, _ = load_sweep(path)
+    for spec in (specs[0], specs[-1]):
+        config = resolve_config(spec.config_files, spec.overrides)
+        scenario = Scenario.from_config(config)
+        kpi = compute_kpis(run(scenario).log, tuple(scenario.vehicle.tau_max),
+                           kpi_settings_from_config(config))
+        row = next(r for r in rows if r['run_id'] == spec.run_id)
+        assert row['rms_e_m'] == kpi['rms']['e'] and row['max_abs_h_m'] == kpi['max_abs']['h']
 
 
 def test_an_existing_sweep_directory_is_refused(swept):
     """Nothing is overwritten silently."""
     path, out, _, _ = swept
-    with pytest.raises(FileExistsError, match='already holds a sweep'):
+    with pytest.raises(SweepError, match='already holds a sweep'):
         run_sweep(path, out)
 
 
 @pytest.mark.parametrize(('text', 'match'), [
     ('sweep: {controllers: [pid]}', r'sweep\.controllers\[0\] = .pid.'),
     ('sweep: {seeds: [0, 1.5]}', r'sweep\.seeds\[1\] = 1\.5'),
-    ('sweep: {grid: {sim.seed: 3}}', r'sweep\.grid'),
+    ('sweep: {grid: {sim.seed: 3}}', r'sweep\.grid\.sim\.seed = 3'),
+    ('sweep: {grid: {sim.seed: []}}', r'sweep\.grid\.sim\.seed = \[\]: must be a non-empty'),
+    ('sweep: {seeds: [1, 1]}', r"two runs the id 'nacfb_seed1'"),
     ('nothing: here', r'sweep = None: required parameter is missing'),
 ])
 def test_bad_sweep_files_name_the_parameter(tmp_path, text, match):
