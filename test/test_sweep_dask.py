@@ -1,0 +1,190 @@
+"""auv-nacfb sweep on a Dask scheduler and two worker processes on loopback.
+
+The same sweep on a LocalCluster, on the two workers, on the two workers with one killed
+by PID after the first task landed, and interrupted by SIGINT then resumed: the results
+table is the same bytes every time.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from auv_nacfb import cli, sweep
+from auv_nacfb.sweep import ResultsTable, expand_sweep, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+#: 16 runs of 20 s in 8 tasks of 2: a task takes a few tenths of a second.
+SWEEP = """
+sweep:
+  name: dask
+  set: ['sim.duration=20.0']
+  controllers: [nacfb, smc]
+  seeds: {first: 0, count: 8}
+  bags: false
+  batch_size: 2
+"""
+START_TIMEOUT_S = 60.0
+
+
+def _env() -> dict:
+    path = os.pathsep.join(filter(None, (str(ROOT), os.environ.get('PYTHONPATH'))))
+    return {**os.environ, 'PYTHONPATH': path, 'OMP_NUM_THREADS': '1',
+            'OPENBLAS_NUM_THREADS': '1', 'MKL_NUM_THREADS': '1'}
+
+
+@pytest.fixture(scope='module')
+def sweep_file(tmp_path_factory) -> Path:
+    """Write the sweep file."""
+    path = tmp_path_factory.mktemp('dask') / 'dask.yaml'
+    path.write_text(SWEEP)
+    return path
+
+
+@pytest.fixture(scope='module')
+def local_table(sweep_file) -> bytes:
+    """Run the sweep on a LocalCluster of two processes: the reference table."""
+    t0 = time.perf_counter()
+    outcome = run_sweep(sweep_file, sweep_file.parent / 'local', jobs=2, stream=io.StringIO())
+    print(f'\nLocalCluster (2 processes): {time.perf_counter() - t0:.2f} s wall, 16 runs')
+    assert len(outcome.rows) == 16
+    return (outcome.out / 'results.csv').read_bytes()
+
+
+@pytest.fixture(scope='module')
+def cluster(sweep_file):
+    """Start `dask scheduler` and two `dask worker --no-nanny` processes on 127.0.0.1."""
+    from distributed import Client
+    dask = Path(sys.executable).with_name('dask')
+    scheduler_file = sweep_file.parent / 'scheduler.json'
+    log = (sweep_file.parent / 'cluster.log').open('w')
+    procs = []
+    try:
+        procs.append(subprocess.Popen(
+            [str(dask), 'scheduler', '--host', '127.0.0.1', '--port', '0', '--scheduler-file',
+             str(scheduler_file), '--no-dashboard'], env=_env(), stdout=log, stderr=log))
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not scheduler_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        for _ in range(2):
+            procs.append(subprocess.Popen(
+                [str(dask), 'worker', '--scheduler-file', str(scheduler_file), '--nthreads',
+                 '1', '--no-nanny', '--no-dashboard', '--host', '127.0.0.1'],
+                env=_env(), stdout=log, stderr=log))
+        with Client(scheduler_file=str(scheduler_file), timeout=START_TIMEOUT_S) as client:
+            client.wait_for_workers(2, timeout=START_TIMEOUT_S)
+            pids = client.run(os.getpid)
+        assert sorted(pids.values()) == sorted(p.pid for p in procs[1:])
+        yield str(scheduler_file), pids
+    finally:
+        for proc in reversed(procs):
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+        log.close()
+
+
+def test_two_worker_processes_give_the_local_table(sweep_file, local_table, cluster):
+    """Scheduler + two workers as separate processes: the same bytes as the LocalCluster."""
+    scheduler_file, pids = cluster
+    t0 = time.perf_counter()
+    outcome = run_sweep(sweep_file, sweep_file.parent / 'two', scheduler=scheduler_file,
+                        stream=io.StringIO())
+    print(f'\nscheduler + 2 worker processes: {time.perf_counter() - t0:.2f} s wall, 16 runs')
+    assert (outcome.out / 'results.csv').read_bytes() == local_table
+    workers = {t['worker'] for t in outcome.tasks}
+    assert workers <= set(pids) and len(outcome.tasks) == 8
+
+
+def test_workers_of_another_version_are_refused(sweep_file, cluster, capsys, monkeypatch):
+    """The client checks the workers' auv_nacfb version: one line, exit 2, nothing written."""
+    scheduler_file, _ = cluster
+    monkeypatch.setattr(sweep, '__version__', '9.9.9')
+    out = sweep_file.parent / 'versions'
+    assert cli.main(['sweep', str(sweep_file), '--out', str(out),
+                     '--scheduler', scheduler_file]) == 2
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and 'this client 9.9.9' in err, err
+    assert not out.exists()
+
+
+def test_a_killed_worker_has_its_tasks_rerun_and_the_table_is_unchanged(sweep_file,
+                                                                        local_table,
+                                                                        cluster):
+    """SIGKILL one worker after the first task landed: its tasks run on the other."""
+    scheduler_file, pids = cluster
+    killed = []
+
+    def kill_the_other_worker(result):
+        if not killed:
+            victim = next(a for a in pids if a != result['worker'])
+            os.kill(pids[victim], signal.SIGKILL)
+            killed.append(victim)
+
+    stream = io.StringIO()
+    t0 = time.perf_counter()
+    outcome = run_sweep(sweep_file, sweep_file.parent / 'killed', scheduler=scheduler_file,
+                        stream=stream, on_task=kill_the_other_worker)
+    print(f'\nscheduler + 2 workers, one killed: {time.perf_counter() - t0:.2f} s wall')
+    assert (outcome.out / 'results.csv').read_bytes() == local_table
+    (victim,) = killed
+    lines = [line for line in stream.getvalue().splitlines() if 'left' in line]
+    assert lines and lines[0].startswith(f'worker {victim} left'), stream.getvalue()
+    print(lines[0])
+    rerun = [t for t in outcome.tasks if t['attempt'] > 1]
+    assert rerun, outcome.tasks          # the victim had a task in flight
+    survivor = next(a for a in pids if a != victim)
+    assert all(t['worker'] == survivor for t in rerun)
+    print(f"re-run elsewhere: tasks {[t['task'] for t in rerun]} on {survivor}")
+
+
+def test_sigint_leaves_a_valid_table_and_resume_finishes_it(sweep_file, local_table,
+                                                             cluster):
+    """Ctrl-C after the first task landed; --resume runs exactly the missing runs."""
+    scheduler_file, _ = cluster
+    out = sweep_file.parent / 'interrupted'
+    proc = subprocess.Popen([sys.executable, '-m', 'auv_nacfb.cli', 'sweep', str(sweep_file),
+                             '--out', str(out), '--jobs', '1'], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        results = out / 'results.csv'
+        while time.monotonic() < deadline and proc.poll() is None:
+            if results.is_file() and results.read_text().count('\n') >= 2:
+                break
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=START_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    expanded = expand_sweep(sweep_file)
+    partial = ResultsTable(out, expanded)
+    kept, dropped = partial.load()
+    assert dropped == 0 and 1 <= kept < 16
+    assert (f'interrupted: {kept} of 16 runs done; resume with: auv-nacfb sweep {sweep_file}'
+            f' --out {out} --resume') in stdout
+    import pyarrow.parquet as pq
+    assert [r['run_id'] for r in pq.read_table(out / 'results.parquet').to_pylist()] == \
+        [r['run_id'] for r in partial.sorted_rows()]
+    done = set(partial.rows)
+    outcome = run_sweep(sweep_file, out, resume=True, scheduler=scheduler_file,
+                        stream=io.StringIO())
+    order = [r.spec.run_id for r in expanded.runs]
+    assert outcome.ran == [i for i in order if i not in done]
+    assert outcome.skipped == [i for i in order if i in done]
+    print(f'\nSIGINT after {kept} runs; the resume ran {len(outcome.ran)}: {outcome.ran}')
+    assert (out / 'results.csv').read_bytes() == local_table
