@@ -38,12 +38,16 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- the sweep's progress bar (auv_nacfb/sweep_report.py) -->
+  <exec_depend>python3-tqdm</exec_depend>
   <!-- pip keys (rosdep installs them with pip): rosbags; mcap-ros2-support, which brings
        mcap (no key of its own) -->
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>mcap-ros2-support</exec_depend>
   <!-- foxglove_bridge needs foxglove-sdk: PyPI, no rosdep key (docs/install.md);
        requirements.txt -->
+  <!-- auv-nacfb sweep needs dask, distributed (the cluster) and pyarrow (results.parquet):
+       PyPI, no rosdep keys in ros/rosdistro (docs/install.md); requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>

@@ -65,6 +65,11 @@ setup(
         'mcap',
         'mcap-ros2-support',
         'matplotlib',
+        # auv-nacfb sweep: the cluster, results.parquet, the progress bar (docs/sweeps.md)
+        'dask',
+        'distributed',
+        'pyarrow',
+        'tqdm',
     ],
     # `colcon test` runs pytest only for a package that declares it here (as ament_python
     # packages do); package.xml's test_depend says the same for rosdep.

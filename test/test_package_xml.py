@@ -30,6 +30,7 @@ MODULE_KEYS = {
     'catkin_pkg': 'python3-catkin-pkg',
     'setuptools': 'python3-setuptools',
     'websockets': 'python3-websockets',
+    'tqdm': 'python3-tqdm',
     **{name: name for name in ('rclpy', 'ament_index_python', 'rcl_interfaces',
                                'builtin_interfaces', 'std_msgs', 'geometry_msgs', 'nav_msgs',
                                'rosgraph_msgs', 'visualization_msgs', 'diagnostic_msgs',
@@ -40,6 +41,9 @@ MODULE_KEYS = {
 NO_ROSDEP_KEY = {
     'pytest_rerunfailures': 'pytest-rerunfailures',
     'foxglove': 'foxglove-sdk',
+    'dask': 'dask',
+    'distributed': 'distributed',
+    'pyarrow': 'pyarrow',
 }
 
 
