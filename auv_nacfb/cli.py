@@ -78,7 +78,8 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument('--timeout', type=float, default=10.0, metavar='S',
                        help='seconds to wait for --scheduler (default 10)')
     sweep.add_argument('--batch-size', type=int, metavar='B',
-                       help="runs per task (default: the sweep's batch_size, else 250)")
+                       help="runs per task (default: the sweep's batch_size, else two tasks per "
+                       'worker, at most 250)')
     sweep.add_argument('--resume', action='store_true',
                        help='keep the valid results already in --out and run the others')
     sweep.add_argument('--dry-run', action='store_true',

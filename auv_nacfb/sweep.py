@@ -46,6 +46,7 @@ import os
 import shutil
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -70,8 +71,12 @@ SUMMARY_KPIS = (
 )
 #: The KPI columns of the results table, in order (what :func:`_flat_kpis` returns).
 KPI_COLUMNS = tuple(name for name, _ in SUMMARY_KPIS)
-#: Runs per task when neither ``--batch-size`` nor the sweep's ``batch_size`` says.
+#: The most runs per task when neither ``--batch-size`` nor the sweep's ``batch_size`` says
+#: (then tasks are also made small enough to give each worker TASKS_PER_WORKER of them).
 DEFAULT_BATCH_SIZE = 250
+#: Tasks per worker the automatic batch size aims at: a worker that finishes early takes
+#: another task instead of idling while the last long one runs (load balance).
+TASKS_PER_WORKER = 2
 #: Seconds to wait for a scheduler given with ``--scheduler`` before giving up.
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
 #: Seconds between two looks at the cluster's workers while tasks run (a worker leaving).
@@ -118,7 +123,7 @@ class Sweep:
     name: str
     runs: list[Run]
     bags: bool
-    batch_size: int
+    batch_size: int | None     # None: automatic (auto_batch_size)
     grid_keys: list[str]
     definition_sha256: str
 
@@ -240,8 +245,9 @@ def expand_sweep(path: str | Path, batch_size: int | None = None) -> Sweep:
     name, specs, bags = load_sweep(path)
     sec = _read_section(path)
     if batch_size is None:
-        batch_size = sec.get('batch_size', DEFAULT_BATCH_SIZE)
-    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+        batch_size = sec.get('batch_size')
+    if batch_size is not None and (isinstance(batch_size, bool)
+                                   or not isinstance(batch_size, int) or batch_size < 1):
         raise ConfigError('sweep.batch_size', batch_size, 'must be a positive integer')
     resolved: dict[tuple, dict] = {}
     runs = []
@@ -262,6 +268,15 @@ def expand_sweep(path: str | Path, batch_size: int | None = None) -> Sweep:
 
 
 # --- a task: what a worker runs ----------------------------------------------------------------
+
+def auto_batch_size(n_runs: int, workers: int) -> int:
+    """Return the runs per task for ``n_runs`` on ``workers`` when the sweep does not say.
+
+    At most DEFAULT_BATCH_SIZE, and small enough for TASKS_PER_WORKER tasks per worker. A
+    run's result does not depend on its batch (docs/sweeps.md), so this is speed only.
+    """
+    return max(1, min(DEFAULT_BATCH_SIZE, -(-n_runs // (TASKS_PER_WORKER * max(workers, 1)))))
+
 
 def plan_tasks(runs: Sequence[Run], batch_size: int, bags_dir: str | None) -> list[dict]:
     """Group runs of equal :func:`batch_key` into tasks of at most ``batch_size`` runs.
@@ -735,7 +750,8 @@ def _next_session(out: Path) -> int:
 
 def dry_run(sweep: Sweep, jobs: int, stream=sys.stdout) -> None:
     """Print the run count, tasks, the engine of each group and the estimate; write nothing."""
-    tasks = plan_tasks(sweep.runs, sweep.batch_size, None)
+    size = sweep.batch_size or auto_batch_size(len(sweep.runs), jobs)
+    tasks = plan_tasks(sweep.runs, size, None)
     engines: dict[str, int] = {}
     for task in tasks:
         engine = engine_of(Scenario.from_config(task['runs'][0]['config']))
@@ -744,7 +760,7 @@ def dry_run(sweep: Sweep, jobs: int, stream=sys.stdout) -> None:
     est = _report.estimate(len(sweep.runs), n_steps, sweep.bags, jobs,
                            max(engines, key=engines.get))
     print(f'sweep {sweep.name}: {len(sweep.runs)} runs in {len(tasks)} task(s) of at most '
-          f'{sweep.batch_size} runs, definition {sweep.definition_sha256[:12]}', file=stream)
+          f'{size} runs, definition {sweep.definition_sha256[:12]}', file=stream)
     for engine, count in engines.items():
         print(f'  engine {engine}: {count} runs', file=stream)
     print(f'  estimated {est.seconds:.0f} s on {jobs} worker(s), '
@@ -774,7 +790,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
     scheduler : str, optional
         ``tcp://host:port`` or a scheduler file of a running Dask scheduler.
     batch_size : int, optional
-        Runs per task (default the sweep's ``batch_size``, else 250).
+        Runs per task (default the sweep's ``batch_size``, else :func:`auto_batch_size`).
     resume : bool
         Keep the valid rows of ``out`` (same definition) and run the others.
     dry : bool
@@ -845,8 +861,9 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
         bags = None
         if sweep.bags:
             bags = str(Path(bags_dir).resolve() if bags_dir else (out / 'runs').resolve())
-        tasks = plan_tasks(todo, sweep.batch_size, bags)
         n_workers = len(client.scheduler_info(n_workers=-1)['workers']) if todo else 0
+        size = sweep.batch_size or auto_batch_size(len(todo), n_workers)
+        tasks = plan_tasks(todo, size, bags)
         where = scheduler or ('the given client' if not own else 'a LocalCluster')
         print(f'sweep {sweep.name}: {len(todo)} runs in {len(tasks)} task(s) on {n_workers} '
               f'worker(s) of {where} -> {out}', file=stream, flush=True)
@@ -857,6 +874,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
         close()
     if interrupted:
         table.finish()
+        _restore_sigint()
         print(f'interrupted: {len(table.rows)} of {len(sweep.runs)} runs done; resume with: '
               f'auv-nacfb sweep {sweep.path} --out {out} --resume', file=stream, flush=True)
         return SweepOutcome(out, table.sorted_rows(), [], [r.spec.run_id for r in todo
@@ -876,6 +894,20 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
           file=stream)
     return SweepOutcome(out, rows, summary, [r.spec.run_id for r in todo], skipped, False,
                         done_tasks)
+
+
+_SIGINT_HANDLER: list = []
+
+
+def _ignore_sigint() -> None:
+    """Ignore a second Ctrl-C while the cluster closes and the partial table is written."""
+    if threading.current_thread() is threading.main_thread():
+        _SIGINT_HANDLER.append(signal.signal(signal.SIGINT, signal.SIG_IGN))
+
+
+def _restore_sigint() -> None:
+    if _SIGINT_HANDLER:
+        signal.signal(signal.SIGINT, _SIGINT_HANDLER.pop())
 
 
 def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: Path, stream,
@@ -954,6 +986,7 @@ def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: P
                 if on_task is not None:
                     on_task(result)
     except KeyboardInterrupt:
+        _ignore_sigint()
         client.cancel(futures)
         return True, records
     except SweepError:
