@@ -39,14 +39,7 @@ from auv_nacfb.core import validate as cv
 from auv_nacfb.core.controllers import CONTROLLER_TYPES
 from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.core.scenario import Scenario
-
-#: KPIs summarised per group: (name in runs.csv, how 'worst' is taken).
-SUMMARY_KPIS = (
-    ('convergence_time_s', max), ('rms_s_m', max), ('rms_e_m', max), ('rms_h_m', max),
-    ('rms_theta_e_deg', max), ('rms_psi_e_deg', max), ('rms_course_error_deg', max),
-    ('max_abs_e_m', max), ('max_abs_h_m', max), ('energy_tau_u_N2s', max),
-    ('saturated_fraction_after_30s', max),
-)
+from auv_nacfb.sweep_report import summarise, summary_markdown
 
 
 @dataclass(frozen=True)
@@ -156,53 +149,6 @@ def execute(spec: RunSpec, out: str, write_bag: bool) -> dict:
     return {'run_id': spec.run_id, 'controller': spec.controller, 'seed': spec.seed,
             **{k: v for k, v in spec.point}, 'status': result.status,
             'wall_s': round(time.perf_counter() - t0, 3), **_flat_kpis(metrics['kpi'])}
-
-
-def summarise(rows: Sequence[Mapping], grid_keys: Sequence[str]) -> list[dict]:
-    """Mean, std and worst of each KPI per (controller, grid point) over the seeds."""
-    groups: dict[tuple, list[Mapping]] = {}
-    for row in rows:
-        groups.setdefault((row['controller'], *(row[k] for k in grid_keys)), []).append(row)
-    table = []
-    for key, members in groups.items():
-        entry = {'controller': key[0], **dict(zip(grid_keys, key[1:], strict=True)),
-                 'runs': len(members),
-                 'failed': sum(1 for m in members if m['status'] != 'ok'),
-                 'never_converged': sum(1 for m in members if m['convergence_time_s'] is None)}
-        for name, worst in SUMMARY_KPIS:
-            values = [m[name] for m in members if m[name] is not None]
-            if not values:
-                entry.update({f'{name}_mean': None, f'{name}_std': None, f'{name}_worst': None})
-                continue
-            mean = sum(values) / len(values)
-            std = math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
-            entry.update({f'{name}_mean': mean, f'{name}_std': std,
-                          f'{name}_worst': worst(values)})
-        table.append(entry)
-    return table
-
-
-def _fmt(value: object) -> str:
-    if value is None:
-        return 'n/a'
-    if isinstance(value, float):
-        return f'{value:.3g}'
-    return str(value)
-
-
-def summary_markdown(table: Sequence[Mapping], grid_keys: Sequence[str]) -> str:
-    """Format the summary as a Markdown table: mean +- std (worst) per KPI."""
-    shown = ('convergence_time_s', 'rms_s_m', 'rms_e_m', 'rms_h_m', 'rms_theta_e_deg',
-             'rms_psi_e_deg', 'rms_course_error_deg', 'saturated_fraction_after_30s')
-    head = ['controller', *grid_keys, 'runs', 'failed', *shown]
-    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
-    for e in table:
-        cells = [e['controller'], *(_fmt(e[k]) for k in grid_keys), str(e['runs']),
-                 str(e['failed'] + e['never_converged'])]
-        cells += [f"{_fmt(e[f'{n}_mean'])} ± {_fmt(e[f'{n}_std'])} ({_fmt(e[f'{n}_worst'])})"
-                  for n in shown]
-        lines.append('| ' + ' | '.join(cells) + ' |')
-    return '\n'.join(lines)
 
 
 def write_csv(path: Path, rows: Sequence[Mapping]) -> None:

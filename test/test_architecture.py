@@ -196,7 +196,7 @@ GRAPH_SCRIPT = ROOT / 'docs' / 'import_graph.py'
 ORCHESTRATORS = ('auv_nacfb.experiment', 'auv_nacfb.sweep', 'auv_nacfb.cli', 'auv_nacfb.bench',
                  'auv_nacfb.bench_loop', 'auv_nacfb.remus_report', 'auv_nacfb.suite',
                  'auv_nacfb.tune', 'auv_nacfb.benchmark', 'auv_nacfb.ablation',
-                 'auv_nacfb.noise_study')
+                 'auv_nacfb.noise_study', 'auv_nacfb.sweep_report')
 #: The only ros/ modules that know bags: the recorder writes them, replay reads them, and
 #: foxglove_bridge serves the bags' viewer topics (bag.viewer.LiveViewerTopics, the
 #: recorder's) and schemas (bag.writer.ros2msg_schema) live, so that the live view and a
