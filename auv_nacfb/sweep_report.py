@@ -489,6 +489,17 @@ class Estimate(NamedTuple):
     seconds: float
     disk_bytes: int
 
+    def describe(self) -> str:
+        """Return the estimate as ``--dry-run`` prints it, e.g. 'about 6:46 (406 s), 2.7 MB'."""
+        size, unit = float(self.disk_bytes), 'B'
+        for bigger in ('kB', 'MB', 'GB', 'TB'):
+            if size < 1000.0:
+                break
+            size, unit = size / 1000.0, bigger
+        amount = f'{size:.0f} {unit}' if unit == 'B' else f'{size:.1f} {unit}'
+        return (f'about {_clock_text(self.seconds)} ({self.seconds:.0f} s) wall, '
+                f'{amount} on disk')
+
 
 def _count(value: object, name: str, low: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:

@@ -240,6 +240,8 @@ def test_the_estimate_grows_with_runs_steps_and_bags_and_shrinks_with_workers():
     assert estimate(200, 20000, False, 2, 'scalar').disk_bytes == 2 * base.disk_bytes
     assert estimate(100, 20000, True, 2, 'scalar').disk_bytes > 100 * base.disk_bytes
     assert estimate(0, 20000, True, 2, 'scalar').disk_bytes == 0
+    assert Estimate(405.9, 2_711_000).describe() == 'about 6:46 (406 s) wall, 2.7 MB on disk'
+    assert Estimate(3.0, 999).describe() == 'about 0:03 (3 s) wall, 999 B on disk'
 
 
 def test_the_estimate_is_sane_against_the_issue_and_a_real_bag(tmp_path):
