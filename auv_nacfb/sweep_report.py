@@ -408,7 +408,11 @@ def figure_sensitivity(rows: Sequence[Mapping], key: str, target: Path) -> Path:
             ax.set_xticks(positions, [str(v) for v in values])
         ax.set_xlabel(key)
         ax.set_ylabel(_unit(label))
-        ax.set_title(label)
+        missing = sum(1 for r in rows if _number(r.get(name)) is None)
+        if name == 'convergence_time_s':
+            ax.set_title(f'{label}: {missing} never converged, left out')
+        else:
+            ax.set_title(label)
         ax.grid(True, alpha=0.3)
     handles, labels = axes[0].get_legend_handles_labels()
     if handles:
