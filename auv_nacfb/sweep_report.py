@@ -85,18 +85,20 @@ class Progress:
     ----------
     total : int
         Runs in the sweep (>= 0).
-    stream : file-like
-        Where to write (default sys.stderr, so that stdout stays the table).
+    stream : file-like, optional
+        Where to write; None (the default): sys.stderr at the call, so that stdout stays
+        the table (and pytest's capture sees it).
     label : str
         The line's prefix.
     clock : callable
         Monotonic seconds (tests inject a fake clock).
     """
 
-    def __init__(self, total: int, stream: Any = sys.stderr, label: str = 'sweep',
+    def __init__(self, total: int, stream: Any = None, label: str = 'sweep',
                  clock: Callable[[], float] = time.monotonic) -> None:
         if isinstance(total, bool) or not isinstance(total, int) or total < 0:
             raise ConfigError('Progress.total', total, 'must be an integer >= 0')
+        stream = sys.stderr if stream is None else stream
         self.total, self.stream, self.label, self.clock = total, stream, label, clock
         self.start = clock()
         self.done = 0
@@ -224,7 +226,7 @@ def summarise(rows: Sequence[Mapping], grid_keys: Sequence[str]) -> list[dict]:
                  'runs': len(members),
                  'failed': sum(1 for m in members if m['status'] != 'ok'),
                  'never_converged': sum(1 for m in members
-                                        if _number(m['convergence_time_s']) is None)}
+                                        if _number(m.get('convergence_time_s')) is None)}
         for name, worst in SUMMARY_KPIS:
             values = [v for v in (_number(m.get(name)) for m in members) if v is not None]
             entry[f'{name}_n'] = len(values)

@@ -103,6 +103,14 @@ def test_progress_refuses_a_count_that_goes_back_or_past_the_total():
         Progress(-1, stream=io.StringIO())
 
 
+def test_by_default_the_lines_go_to_stderr(capsys):
+    """Stdout stays the summary table."""
+    progress = Progress(2, clock=FakeClock())
+    progress.update(2)
+    captured = capsys.readouterr()
+    assert captured.out == '' and captured.err.startswith('sweep: 2/2 runs (100 %)')
+
+
 def test_a_terminal_gets_a_tqdm_bar_not_lines():
     """A stream that is a tty gets the bar (redrawn with carriage returns)."""
     stream = Tty()
