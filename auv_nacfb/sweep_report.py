@@ -385,6 +385,9 @@ def figure_sensitivity(rows: Sequence[Mapping], key: str, target: Path) -> Path:
         positions = values
     else:
         positions = list(range(len(values)))
+    cells: dict[tuple[str, object], list[Mapping]] = {}  # (controller, value) -> runs
+    for r in rows:
+        cells.setdefault((str(r['controller']), _grid_value(r[key])), []).append(r)
     fig, axes = _kpi_axes(plt, f'Sensitivity to {key}: median (line) and p5-p95 (band) of '
                                'the runs at each value')
     for ax, (name, label) in zip(axes, FIGURE_KPIS, strict=True):
@@ -392,9 +395,9 @@ def figure_sensitivity(rows: Sequence[Mapping], key: str, target: Path) -> Path:
             colour = f'C{i % 10}'
             xs, mid, low, high = [], [], [], []
             for x, value in zip(positions, values, strict=True):
-                kpis = [v for v in (_number(r.get(name)) for r in rows
-                                    if str(r['controller']) == controller
-                                    and _grid_value(r[key]) == value) if v is not None]
+                kpis = [v for v in (_number(r.get(name))
+                                    for r in cells.get((controller, value), ()))
+                        if v is not None]
                 if kpis:
                     p5, p50, p95 = np.percentile(kpis, PERCENTILES)
                     xs.append(x)
