@@ -54,23 +54,20 @@ from pathlib import Path
 
 import yaml
 
-from auv_nacfb import __version__
+from auv_nacfb import __version__, sweep_report
 from auv_nacfb.bag.files import describe_os_error
 from auv_nacfb.core import closed_loop
 from auv_nacfb.core import validate as cv
 from auv_nacfb.core.controllers import CONTROLLER_TYPES
 from auv_nacfb.core.errors import ConfigError
 from auv_nacfb.core.scenario import Scenario
+from auv_nacfb.sweep_report import summarise, summary_markdown
 
-#: KPIs summarised per group: (name in results.csv, how 'worst' is taken).
-SUMMARY_KPIS = (
-    ('convergence_time_s', max), ('rms_s_m', max), ('rms_e_m', max), ('rms_h_m', max),
-    ('rms_theta_e_deg', max), ('rms_psi_e_deg', max), ('rms_course_error_deg', max),
-    ('max_abs_e_m', max), ('max_abs_h_m', max), ('energy_tau_u_N2s', max),
-    ('saturated_fraction_after_30s', max),
-)
-#: The KPI columns of the results table, in order (what :func:`_flat_kpis` returns).
-KPI_COLUMNS = tuple(name for name, _ in SUMMARY_KPIS)
+#: The KPI columns of the results table, in order (what :func:`_flat_kpis` returns; the
+#: summary's sweep_report.SUMMARY_KPIS).
+KPI_COLUMNS = ('convergence_time_s', 'rms_s_m', 'rms_e_m', 'rms_h_m', 'rms_theta_e_deg',
+               'rms_psi_e_deg', 'rms_course_error_deg', 'max_abs_e_m', 'max_abs_h_m',
+               'energy_tau_u_N2s', 'saturated_fraction_after_30s')
 #: The most runs per task when neither ``--batch-size`` nor the sweep's ``batch_size`` says
 #: (then tasks are also made small enough to give each worker TASKS_PER_WORKER of them).
 DEFAULT_BATCH_SIZE = 250
@@ -353,6 +350,16 @@ def execute_task(task: Mapping) -> list[dict]:
     return rows
 
 
+def execute(spec: RunSpec, out: str, write_bag: bool) -> dict:
+    """Run one sweep member here (no cluster): its row, its bag in ``out/runs`` if asked."""
+    from auv_nacfb.config import resolve_config
+    config = resolve_config(spec.config_files, spec.overrides)
+    run = Run(spec, config, run_hash(config, spec.controller, spec.seed))
+    task, = plan_tasks([run], 1, str(Path(out) / 'runs') if write_bag else None)
+    row, = execute_task(task)
+    return row
+
+
 def run_task_on_worker(task: Mapping) -> dict:
     """Run :func:`execute_task` and say where and how long (the Dask future's function)."""
     t0 = time.perf_counter()
@@ -584,53 +591,6 @@ def check_out(out: Path, sweep: Sweep, resume: bool) -> None:
                          'sweep they belong to; choose another --out')
 
 
-def summarise(rows: Sequence[Mapping], grid_keys: Sequence[str]) -> list[dict]:
-    """Mean, std and worst of each KPI per (controller, grid point) over the seeds."""
-    groups: dict[tuple, list[Mapping]] = {}
-    for row in rows:
-        groups.setdefault((row['controller'], *(row[k] for k in grid_keys)), []).append(row)
-    table = []
-    for key, members in groups.items():
-        entry = {'controller': key[0], **dict(zip(grid_keys, key[1:], strict=True)),
-                 'runs': len(members),
-                 'failed': sum(1 for m in members if m['status'] != 'ok'),
-                 'never_converged': sum(1 for m in members if m['convergence_time_s'] is None)}
-        for name, worst in SUMMARY_KPIS:
-            values = [m[name] for m in members if m[name] is not None]
-            if not values:
-                entry.update({f'{name}_mean': None, f'{name}_std': None, f'{name}_worst': None})
-                continue
-            mean = sum(values) / len(values)
-            std = math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
-            entry.update({f'{name}_mean': mean, f'{name}_std': std,
-                          f'{name}_worst': worst(values)})
-        table.append(entry)
-    return table
-
-
-def _fmt(value: object) -> str:
-    if value is None:
-        return 'n/a'
-    if isinstance(value, float):
-        return f'{value:.3g}'
-    return str(value)
-
-
-def summary_markdown(table: Sequence[Mapping], grid_keys: Sequence[str]) -> str:
-    """Format the summary as a Markdown table: mean +- std (worst) per KPI."""
-    shown = ('convergence_time_s', 'rms_s_m', 'rms_e_m', 'rms_h_m', 'rms_theta_e_deg',
-             'rms_psi_e_deg', 'rms_course_error_deg', 'saturated_fraction_after_30s')
-    head = ['controller', *grid_keys, 'runs', 'failed', *shown]
-    lines = ['| ' + ' | '.join(head) + ' |', '|' + '---|' * len(head)]
-    for e in table:
-        cells = [e['controller'], *(_fmt(e[k]) for k in grid_keys), str(e['runs']),
-                 str(e['failed'] + e['never_converged'])]
-        cells += [f"{_fmt(e[f'{n}_mean'])} ± {_fmt(e[f'{n}_std'])} ({_fmt(e[f'{n}_worst'])})"
-                  for n in shown]
-        lines.append('| ' + ' | '.join(cells) + ' |')
-    return '\n'.join(lines)
-
-
 def write_csv(path: Path, rows: Sequence[Mapping]) -> None:
     """Write ``rows`` (mappings) as CSV, the columns in the order they first appear."""
     fields: list[str] = []
@@ -640,41 +600,6 @@ def write_csv(path: Path, rows: Sequence[Mapping]) -> None:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-
-
-# --- the report seam: helper `report` writes auv_nacfb/sweep_report.py -------------------------
-
-try:
-    from auv_nacfb import sweep_report as _report
-except ImportError:   # until sweep_report lands: the same signatures, plain and rough
-    class _StubEstimate(tuple):
-        """(seconds, disk_bytes) of a sweep (stub)."""
-
-        seconds = property(lambda self: self[0])
-        disk_bytes = property(lambda self: self[1])
-
-    class _StubProgress:
-        def __init__(self, total: int, stream=sys.stderr) -> None:
-            self.total, self.stream = total, stream
-
-        def update(self, done: int) -> None:
-            print(f'[{done}/{self.total}]', file=self.stream, flush=True)
-
-        def close(self) -> None:
-            pass
-
-    class _report:   # noqa: N801 - stands in for the module
-        Progress = _StubProgress
-
-        @staticmethod
-        def write_figures(rows, grid_keys, out):
-            return []
-
-        @staticmethod
-        def estimate(n_runs, n_steps, bags, workers, engine):
-            # rough: 15 us per scalar run-step, 100 bytes per bag row, 1 kB per table row
-            return _StubEstimate((n_runs * n_steps * 15e-6 / max(workers, 1),
-                                  n_runs * (1000 + (100 * n_steps if bags else 0))))
 
 
 # --- running a sweep ---------------------------------------------------------------------------
@@ -717,6 +642,19 @@ def _connect(scheduler: str | None, jobs: int,
     return client, client.close
 
 
+def _count_workers(client, timeout: float) -> int:
+    """Return the cluster's worker count, waiting up to ``timeout`` s for a first one."""
+    workers = len(client.scheduler_info(n_workers=-1)['workers'])
+    if workers == 0:
+        try:
+            client.wait_for_workers(1, timeout=timeout)
+        except TimeoutError:
+            raise SweepError(f'the Dask scheduler has no worker after {timeout:g} s; start '
+                             '`dask worker` on the machines (docs/sweeps.md)') from None
+        workers = len(client.scheduler_info(n_workers=-1)['workers'])
+    return workers
+
+
 def check_worker_versions(client) -> None:
     """Refuse workers that run another auv_nacfb version than this client."""
     for address, version in sorted(client.run(_worker_version).items()):
@@ -757,15 +695,14 @@ def dry_run(sweep: Sweep, jobs: int, stream=sys.stdout) -> None:
         engine = engine_of(Scenario.from_config(task['runs'][0]['config']))
         engines[engine] = engines.get(engine, 0) + len(task['runs'])
     n_steps = max(Scenario.from_config(r.config).sim.n_steps for r in sweep.runs)
-    est = _report.estimate(len(sweep.runs), n_steps, sweep.bags, jobs,
+    est = sweep_report.estimate(len(sweep.runs), n_steps, sweep.bags, jobs,
                            max(engines, key=engines.get))
     print(f'sweep {sweep.name}: {len(sweep.runs)} runs in {len(tasks)} task(s) of at most '
           f'{size} runs, definition {sweep.definition_sha256[:12]}', file=stream)
     for engine, count in engines.items():
         print(f'  engine {engine}: {count} runs', file=stream)
-    print(f'  estimated {est.seconds:.0f} s on {jobs} worker(s), '
-          f'{est.disk_bytes / 1e6:.1f} MB on disk (bags {"on" if sweep.bags else "off"})',
-          file=stream)
+    print(f'  estimated {est.describe()} on {jobs} worker(s) '
+          f'(bags {"on" if sweep.bags else "off"})', file=stream)
     print('dry run: nothing written', file=stream)
 
 
@@ -838,9 +775,9 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
     if resume:
         print(f'resume: running {len(todo)} run(s): {_ids([r.spec.run_id for r in todo])}',
               file=stream)
-    n_steps = max((Scenario.from_config(r.config).sim.n_steps for r in todo), default=0)
+    n_steps = max((Scenario.from_config(r.config).sim.n_steps for r in todo), default=1)
     engine = engine_of(Scenario.from_config(todo[0].config)) if todo else 'scalar'
-    need = _report.estimate(len(todo), n_steps, sweep.bags, jobs, engine).disk_bytes
+    need = sweep_report.estimate(len(todo), n_steps, sweep.bags, jobs, engine).disk_bytes
     free = shutil.disk_usage(_existing_parent(out)).free
     if need > free:
         raise SweepError(f'--out {out}: the sweep needs about {need / 1e6:.1f} MB, '
@@ -850,6 +787,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
     if todo and own:
         client, close = _connect(scheduler, jobs, timeout)
     try:
+        n_workers = _count_workers(client, timeout) if todo else 0
         if todo:
             check_worker_versions(client)
         out.mkdir(parents=True, exist_ok=True)
@@ -861,15 +799,16 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
         bags = None
         if sweep.bags:
             bags = str(Path(bags_dir).resolve() if bags_dir else (out / 'runs').resolve())
-        n_workers = len(client.scheduler_info(n_workers=-1)['workers']) if todo else 0
         size = sweep.batch_size or auto_batch_size(len(todo), n_workers)
         tasks = plan_tasks(todo, size, bags)
         where = scheduler or ('the given client' if not own else 'a LocalCluster')
         print(f'sweep {sweep.name}: {len(todo)} runs in {len(tasks)} task(s) on {n_workers} '
               f'worker(s) of {where} -> {out}', file=stream, flush=True)
         t0 = time.perf_counter()
-        interrupted, done_tasks = _gather(client, tasks, table, sweep, out, stream,
-                                          on_task, progress_stream)
+        interrupted, done_tasks = False, []
+        if tasks:
+            interrupted, done_tasks = _gather(client, tasks, table, sweep, out, stream,
+                                              on_task, progress_stream)
     finally:
         close()
     if interrupted:
@@ -887,7 +826,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
     (out / 'summary.md').write_text(
         f'# Sweep {sweep.name}\n\n{len(rows)} runs; cells are mean ± std (worst) over '
         'seeds.\n\n' + summary_markdown(summary, sweep.grid_keys) + '\n')
-    figures = _report.write_figures(rows, sweep.grid_keys, out)
+    figures = sweep_report.write_figures(rows, sweep.grid_keys, out)
     print(summary_markdown(summary, sweep.grid_keys), file=stream)
     print(f'wrote {out}/{RESULTS_CSV}, {RESULTS_PARQUET}, {TASKS_CSV}, summary.md, '
           f'summary.csv, {len(figures)} figure(s) ({time.perf_counter() - t0:.1f} s)',
@@ -934,7 +873,7 @@ def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: P
     attempts = {t['task']: 1 for t in tasks}
     finished: set[int] = set()
     records: list[dict] = []
-    progress = _report.Progress(sum(len(t['runs']) for t in tasks), stream=progress_stream)
+    progress = sweep_report.Progress(sum(len(t['runs']) for t in tasks), stream=progress_stream)
     runs_done = 0
     workers = set(client.scheduler_info(n_workers=-1)['workers'])
     processing = client.processing()
