@@ -278,6 +278,9 @@ def auto_batch_size(n_runs: int, workers: int) -> int:
 def plan_tasks(runs: Sequence[Run], batch_size: int, bags_dir: str | None) -> list[dict]:
     """Group runs of equal :func:`batch_key` into tasks of at most ``batch_size`` runs.
 
+    A key's runs are split into the fewest tasks of near-equal sizes (10 runs, at most 8:
+    two tasks of 5, not 8 and 2), in run order.
+
     A task is plain data (resolved configurations, no file paths to read): a worker on
     another machine has none of the client's files.
     """
@@ -286,12 +289,14 @@ def plan_tasks(runs: Sequence[Run], batch_size: int, bags_dir: str | None) -> li
         groups.setdefault(batch_key(Scenario.from_config(run.config)), []).append(run)
     tasks = []
     for members in groups.values():
-        for start in range(0, len(members), batch_size):
+        count = -(-len(members) // batch_size)         # tasks of this key, near-equal sizes
+        bounds = [len(members) * i // count for i in range(count + 1)]
+        for start, stop in itertools.pairwise(bounds):
             tasks.append({'task': len(tasks), 'bags_dir': bags_dir, 'version': __version__,
                           'runs': [{'run_id': r.spec.run_id, 'controller': r.spec.controller,
                                     'seed': r.spec.seed, 'point': list(r.spec.point),
                                     'config': r.config, 'run_hash': r.run_hash}
-                                   for r in members[start:start + batch_size]]})
+                                   for r in members[start:stop]]})
     return tasks
 
 
