@@ -695,15 +695,20 @@ def dry_run(sweep: Sweep, jobs: int, stream=sys.stdout) -> None:
     """Print the run count, tasks, the engine of each group and the estimate; write nothing."""
     size = sweep.batch_size or auto_batch_size(len(sweep.runs), jobs)
     tasks = plan_tasks(sweep.runs, size, None)
+    groups: dict[Hashable, list] = {}
+    for run in sweep.runs:
+        scenario = Scenario.from_config(run.config)
+        groups.setdefault(batch_key(scenario), [engine_of(scenario), 0])[1] += 1
     engines: dict[str, int] = {}
-    for task in tasks:
-        engine = engine_of(Scenario.from_config(task['runs'][0]['config']))
-        engines[engine] = engines.get(engine, 0) + len(task['runs'])
+    for engine, count in groups.values():
+        engines[engine] = engines.get(engine, 0) + count
     n_steps = max(Scenario.from_config(r.config).sim.n_steps for r in sweep.runs)
     est = sweep_report.estimate(len(sweep.runs), n_steps, sweep.bags, jobs,
-                           max(engines, key=engines.get))
+                                max(engines, key=engines.get))
     print(f'sweep {sweep.name}: {len(sweep.runs)} runs in {len(tasks)} task(s) of at most '
           f'{size} runs, definition {sweep.definition_sha256[:12]}', file=stream)
+    for key, (engine, count) in groups.items():
+        print(f'  group {key}: {count} runs, engine {engine}', file=stream)
     for engine, count in engines.items():
         print(f'  engine {engine}: {count} runs', file=stream)
     print(f'  estimated {est.describe()} on {jobs} worker(s) '

@@ -106,3 +106,16 @@ def test_bad_sweep_files_name_the_parameter(tmp_path, text, match):
     path.write_text(text)
     with pytest.raises(ConfigError, match=match):
         load_sweep(path)
+
+
+def test_bags_go_to_bags_dir(tmp_path):
+    """--bags-dir: each run's bag and metrics.json there, the table in --out."""
+    path = tmp_path / 'two.yaml'
+    path.write_text(SWEEP.replace('controllers: [nacfb, smc]', 'controllers: [smc]')
+                    .replace('count: 2', 'count: 1').replace('[0.7, 1.3]', '[1.0]'))
+    outcome = run_sweep(path, tmp_path / 'out', jobs=1, bags_dir=tmp_path / 'bags')
+    (row,) = outcome.rows
+    assert (tmp_path / 'bags' / row['run_id'] / 'bag' / 'metadata.yaml').is_file()
+    assert (tmp_path / 'bags' / row['run_id'] / 'metrics.json').is_file()
+    assert not (tmp_path / 'out' / 'runs').exists()
+    assert (tmp_path / 'out' / 'results.csv').is_file()
