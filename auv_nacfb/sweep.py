@@ -76,6 +76,10 @@ DEFAULT_BATCH_SIZE = 250
 TASKS_PER_WORKER = 2
 #: Seconds to wait for a scheduler given with ``--scheduler`` before giving up.
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
+#: Seconds a connection to a scheduler or worker may take once the sweep runs (Dask's
+#: default is 30): a killed worker's finished results are looked for that long (connection
+#: refused is retried until then) before the scheduler computes them again elsewhere.
+PEER_CONNECT_TIMEOUT_S = 5.0
 #: Seconds between two looks at the cluster's workers while tasks run (a worker leaving).
 POLL_S = 0.2
 #: Exit code of an interrupted sweep (128 + SIGINT, what a shell reports for Ctrl-C).
@@ -765,6 +769,20 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
         version, a write that failed: nothing written or overwritten before the error.
 
     """
+    import dask
+    import distributed  # noqa: F401 - loads distributed's configuration defaults
+    from dask.utils import parse_timedelta
+    key = 'distributed.comm.timeouts.connect'
+    peer = min(parse_timedelta(dask.config.get(key)), PEER_CONNECT_TIMEOUT_S)
+    with dask.config.set({key: f'{peer}s'}):
+        return _run_sweep(path, out, jobs, stream, scheduler=scheduler,
+                          batch_size=batch_size, resume=resume, dry=dry, bags_dir=bags_dir,
+                          timeout=timeout, client=client, on_task=on_task,
+                          progress_stream=progress_stream)
+
+
+def _run_sweep(path, out, jobs, stream, *, scheduler, batch_size, resume, dry, bags_dir,
+               timeout, client, on_task, progress_stream) -> SweepOutcome:
     stream = sys.stdout if stream is None else stream
     progress_stream = sys.stderr if progress_stream is None else progress_stream
     sweep = expand_sweep(path, batch_size)
@@ -845,6 +863,29 @@ def run_sweep(path: str | Path, out: str | Path | None = None, jobs: int | None 
                         done_tasks)
 
 
+def _suspicious(keys, dask_scheduler=None) -> dict:
+    """Return, on the scheduler, how often each task's worker died while running it."""
+    tasks = dask_scheduler.tasks
+    return {str(k): tasks[k].suspicious for k in keys if k in tasks}
+
+
+def _count_attempts(client, keys: list, key_task: dict, attempts: dict) -> None:
+    """Set each task's attempt from the scheduler's count of deaths it went through.
+
+    The scheduler counts a worker's death against every task that was running there
+    (``TaskState.suspicious``), also one assigned after the sweep's last look at the
+    cluster; the snapshot count of :func:`_gather` stays when the scheduler cannot say.
+    """
+    try:
+        counts = client.run_on_scheduler(_suspicious, keys)
+    except Exception:   # noqa: BLE001 - an older scheduler: keep the snapshot's count
+        return
+    for key, count in counts.items():
+        task = key_task.get(key)
+        if task is not None:
+            attempts[task] = max(attempts[task], 1 + int(count))
+
+
 _SIGINT_HANDLER: list = []
 
 
@@ -911,7 +952,9 @@ def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: P
                     poll()
                 continue
             poll()
-            for future in ac.next_batch(block=False):
+            batch = ac.next_batch(block=False)
+            _count_attempts(client, [f.key for f in batch], key_task, attempts)
+            for future in batch:
                 result = future.result()
                 try:
                     table.append(result['rows'])
