@@ -39,7 +39,7 @@ from auv_nacfb.core.metrics import kpi_settings_from_config
 from auv_nacfb.core.scenario import Scenario
 
 #: Batch sizes of the scaling table.
-SCALING_SIZES = (1, 10, 100, 250, 500, 1000)
+SCALING_SIZES = (1, 4, 16, 64, 250, 500, 1000)
 #: s: the scenario length of the scaling table (the paper's scenario, shortened).
 SCALING_DURATION = 10.0
 

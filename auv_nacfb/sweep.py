@@ -58,8 +58,10 @@ from auv_nacfb import __version__, sweep_report
 from auv_nacfb.bag.files import describe_os_error
 from auv_nacfb.core import closed_loop
 from auv_nacfb.core import validate as cv
+from auv_nacfb.core.batch import loop as batch_loop
 from auv_nacfb.core.controllers import CONTROLLER_TYPES
 from auv_nacfb.core.errors import ConfigError
+from auv_nacfb.core.metrics import KpiSettings, compute_kpis, kpi_settings_from_config
 from auv_nacfb.core.scenario import Scenario
 from auv_nacfb.sweep_report import summarise, summary_markdown
 
@@ -138,18 +140,51 @@ class Sweep:
 # --- the engine seam: the lead replaces these bodies by the batched engine -----------------
 
 def simulate_batch(scenarios: list[Scenario]) -> list[closed_loop.RunResult]:
-    """Simulate every scenario of one task (scenarios of equal :func:`batch_key`)."""
-    return [closed_loop.run(s) for s in scenarios]
+    """Simulate every scenario of one task (scenarios of equal :func:`batch_key`), full logs.
+
+    The batched engine (core/batch/loop.py) steps the task's runs together where it covers
+    their structure, ``closed_loop.run`` runs the others one by one.
+    """
+    return batch_loop.simulate(scenarios, batch_size=max(1, len(scenarios)))[0]
+
+
+def simulate_kpis(scenarios: list[Scenario], settings: KpiSettings
+                  ) -> list[tuple[str, dict]]:
+    """Return (status, KPIs) of every scenario of one task: the sweep without bags.
+
+    Batched: ``run_batch_kpis`` (no full logs kept); otherwise (and for tasks of fewer than
+    ``MIN_BATCH_RUNS`` runs, faster alone) each run alone and ``compute_kpis`` of its log.
+    """
+    if (len(scenarios) >= batch_loop.MIN_BATCH_RUNS
+            and batch_loop.engine_of(scenarios[0]) == 'batched'):
+        return [(r.status, r.kpi) for r in batch_loop.run_batch_kpis(scenarios, settings)]
+    out = []
+    for scenario in scenarios:
+        result = closed_loop.run(scenario)
+        out.append((result.status, compute_kpis(result.log, tuple(scenario.vehicle.tau_max),
+                                                settings)))
+    return out
 
 
 def batch_key(scenario: Scenario) -> Hashable:
-    """Return what runs must share to be simulated together (one task)."""
-    return (scenario.controller_type, scenario.sim.dt, scenario.sim.n_steps)
+    """Return what runs must share to be simulated together (one task).
+
+    ``core.batch.loop.batch_key`` (path, dt, steps, the controller's structure, the engine)
+    and the KPI settings (the ``metrics`` section), which a task computes once.
+    """
+    return (batch_loop.batch_key(scenario),
+            repr(sorted(scenario.config.get('metrics', {}).items())))
 
 
 def engine_of(scenario: Scenario) -> str:
-    """Name the engine :func:`simulate_batch` uses for ``scenario``."""
-    return 'scalar'
+    """Name the engine :func:`simulate_batch` uses for ``scenario``: 'batched' or 'scalar'."""
+    return 'batched' if batch_loop.engine_of(scenario) == 'batched' else 'scalar'
+
+
+def group_label(scenario: Scenario) -> str:
+    """Describe a task group in a line: controller, path, steps and engine (why scalar)."""
+    return (f'{scenario.controller_type} on the {scenario.path.kind} path, '
+            f'{scenario.sim.n_steps} steps: engine {batch_loop.engine_of(scenario)}')
 
 
 # --- the sweep file ----------------------------------------------------------------------------
@@ -326,12 +361,21 @@ def execute_task(task: Mapping) -> list[dict]:
     on the worker's disk.
     """
     from auv_nacfb.config import config_sha256
-    from auv_nacfb.core.metrics import kpi_settings_from_config
     from auv_nacfb.experiment import metrics_document
     from auv_nacfb.provenance import git_revision
     from auv_nacfb.provenance import run_metadata as full_metadata
     members = task['runs']
     scenarios = [Scenario.from_config(m['config']) for m in members]
+    if not task.get('bags_dir'):   # KPIs only: the batched engine keeps no full logs
+        settings = kpi_settings_from_config(members[0]['config'])
+        rows = []
+        for member, (status, kpi) in zip(members, simulate_kpis(scenarios, settings),
+                                         strict=True):
+            kpis = {k: None if v is None else float(v) for k, v in _flat_kpis(kpi).items()}
+            rows.append({'run_id': member['run_id'], 'run_hash': member['run_hash'],
+                         'controller': member['controller'], 'seed': member['seed'],
+                         **dict(member['point']), 'status': status, **kpis})
+        return rows
     results = simulate_batch(scenarios)
     revision = git_revision()
     rows = []
@@ -702,17 +746,18 @@ def dry_run(sweep: Sweep, jobs: int, stream=sys.stdout) -> None:
     groups: dict[Hashable, list] = {}
     for run in sweep.runs:
         scenario = Scenario.from_config(run.config)
-        groups.setdefault(batch_key(scenario), [engine_of(scenario), 0])[1] += 1
+        groups.setdefault(batch_key(scenario), [engine_of(scenario), 0, group_label(scenario)]
+                          )[1] += 1
     engines: dict[str, int] = {}
-    for engine, count in groups.values():
+    for engine, count, _ in groups.values():
         engines[engine] = engines.get(engine, 0) + count
     n_steps = max(Scenario.from_config(r.config).sim.n_steps for r in sweep.runs)
     est = sweep_report.estimate(len(sweep.runs), n_steps, sweep.bags, jobs,
                                 max(engines, key=engines.get))
     print(f'sweep {sweep.name}: {len(sweep.runs)} runs in {len(tasks)} task(s) of at most '
           f'{size} runs, definition {sweep.definition_sha256[:12]}', file=stream)
-    for key, (engine, count) in groups.items():
-        print(f'  group {key}: {count} runs, engine {engine}', file=stream)
+    for _, count, label in groups.values():
+        print(f'  {count} runs: {label}', file=stream)
     for engine, count in engines.items():
         print(f'  engine {engine}: {count} runs', file=stream)
     print(f'  estimated {est.describe()} on {jobs} worker(s) '

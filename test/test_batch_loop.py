@@ -136,8 +136,10 @@ def test_a_speed_profile_batches():
     assert_like_alone(run_batch(scenarios), scenarios)
 
 
-def test_simulate_plans_batches_and_runs_the_rest_alone():
+def test_simulate_plans_batches_and_runs_the_rest_alone(monkeypatch):
     """Simulate keeps the order, batches what it can and says why it does not."""
+    from auv_nacfb.core.batch import loop
+    monkeypatch.setattr(loop, 'MIN_BATCH_RUNS', 2)
     noisy = scenario('measurement.enabled=true')
     helix = scenario(files=('config/scenarios/helix_port.yaml',))
     plain = [scenario(f'sim.seed={s}') for s in range(3)]
@@ -145,7 +147,8 @@ def test_simulate_plans_batches_and_runs_the_rest_alone():
     assert engine_of(plain[0]) == 'batched'
     order = [plain[0], noisy, helix, plain[1], plain[2]]
     results, engines = simulate(order, batch_size=2)
-    assert engines == ['batched', engine_of(noisy), 'batched', 'batched', 'batched']
+    assert engines == ['batched', engine_of(noisy),
+                       'scalar: 1 runs, fewer than MIN_BATCH_RUNS', 'batched', 'batched']
     for result, sc in zip(results, order, strict=True):
         assert position_gap(result.log, run(sc).log) <= POSITION_TOLERANCE
 

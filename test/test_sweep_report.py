@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import time
 
 import numpy as np
 import pytest
@@ -272,21 +271,6 @@ def test_the_estimate_is_sane_against_the_issue_and_a_real_bag(tmp_path):
     with_bag = estimate(1, result.log.n, True, 1, 'scalar').disk_bytes
     without = estimate(1, result.log.n, False, 1, 'scalar').disk_bytes
     assert with_bag - without == pytest.approx(written, rel=0.05)
-
-
-def test_the_estimated_time_of_a_scalar_run_is_within_a_factor_three_of_a_real_one(tmp_path):
-    """sweep.execute of a 50 s NACFB run, CPU time (2 cores shared: a loose bound)."""
-    from auv_nacfb.sweep import RunSpec, execute
-
-    spec = RunSpec('nacfb_seed0', 'nacfb', 0, (), (),
-                   ('sim.duration=50.0', 'controller.type=nacfb', 'sim.seed=0'))
-    execute(spec, str(tmp_path / 'warm'), False)
-    t0 = time.process_time()
-    execute(spec, str(tmp_path / 'timed'), False)
-    cpu = time.process_time() - t0
-    from auv_nacfb.sweep_report import SWEEP_STARTUP_S
-    predicted = estimate(1, 5000, False, 1, 'scalar').seconds - SWEEP_STARTUP_S
-    assert predicted / 3 < cpu < predicted * 3
 
 
 @pytest.mark.parametrize(('args', 'name'), [

@@ -205,7 +205,8 @@ def test_dry_run_prints_the_plan_and_writes_nothing(sweep_file, tmp_path, capsys
                      '--dry-run', '--batch-size', '5']) == 0
     text = capsys.readouterr().out
     assert '12 runs in 4 task(s) of at most 5 runs' in text      # 6 nacfb + 6 smc: 3 + 3
-    assert 'engine scalar: 12 runs' in text and 'estimated about' in text and 'on disk' in text
+    assert 'engine batched: 12 runs' in text and 'estimated about' in text and 'on disk' in text
+    assert '6 runs: smc on the spiral path, 201 steps: engine batched' in text
     assert not (tmp_path / 'out').exists()
 
 

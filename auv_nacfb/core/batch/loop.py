@@ -47,6 +47,10 @@ from auv_nacfb.core.scenario import Scenario
 
 #: Steps collected in the per-step block before they are copied into the runs' logs.
 BATCH_LOG_BLOCK = 256
+#: Fewer runs than this run alone in :func:`simulate` (and a sweep's tasks): numpy's per-call
+#: overhead makes the batched loop cost ~490 us per step at N = 1 against the scalar loop's
+#: ~45; they break even near N = 10 (``python -m auv_nacfb.bench_batch``, "scaling").
+MIN_BATCH_RUNS = 16
 #: Runs per batch when :func:`simulate` is not told otherwise: about 1.4 GB of logs (20 001
 #: steps x 35 values x 8 bytes per run) and within 10 % of the speed of 500 (docs/sweeps.md).
 DEFAULT_BATCH_SIZE = 250
@@ -341,8 +345,8 @@ def simulate(scenarios: Sequence[Scenario], controller_name: str | None = None,
     """Run every scenario, batching those that share a structure; (results, engine per run).
 
     The results are in the order of ``scenarios``. Scenarios the batched engine does not
-    cover run one by one on ``closed_loop.run``; the engine list says which ran how
-    ('batched' or 'scalar: <why>').
+    cover, and groups of fewer than :data:`MIN_BATCH_RUNS`, run one by one on
+    ``closed_loop.run``; the engine list says which ran how ('batched' or 'scalar: <why>').
     """
     if batch_size < 1:
         raise ValueError(f'batch_size must be >= 1, got {batch_size}')
@@ -355,9 +359,11 @@ def simulate(scenarios: Sequence[Scenario], controller_name: str | None = None,
         engine = key[0]
         for i in members:
             engines[i] = engine
-        if engine != 'batched':
+        if engine != 'batched' or len(members) < MIN_BATCH_RUNS:
             for i in members:
                 results[i] = run(scenarios[i], controller_name)
+                engines[i] = (engine if engine != 'batched' else
+                              f'scalar: {len(members)} runs, fewer than MIN_BATCH_RUNS')
             continue
         for lo in range(0, len(members), batch_size):
             chunk = members[lo:lo + batch_size]
@@ -367,5 +373,5 @@ def simulate(scenarios: Sequence[Scenario], controller_name: str | None = None,
     return results, engines
 
 
-__all__ = ['BATCH_LOG_BLOCK', 'DEFAULT_BATCH_SIZE', 'BatchKpis', 'batch_key', 'engine_of',
-           'run_batch', 'run_batch_kpis', 'simulate']
+__all__ = ['BATCH_LOG_BLOCK', 'DEFAULT_BATCH_SIZE', 'MIN_BATCH_RUNS', 'BatchKpis', 'batch_key',
+           'engine_of', 'run_batch', 'run_batch_kpis', 'simulate']
