@@ -463,9 +463,12 @@ def write_figures(rows: Sequence[Mapping], grid_keys: Sequence[str], out: Path) 
 #: ``time.process_time()`` around ``sweep.execute(load_sweep('config/sweeps/
 #: paper_comparison.yaml')[1][0], out, False)``, best of 3 after a warm-up.
 SCALAR_CPU_S_PER_RUN_STEP = 40.5e-6
-#: TODO(lead): measure the batched engine (core/batch) at N = 1000 on this machine and
-#: replace this placeholder: wall us per run-step of the whole batched loop with its KPIs.
-BATCHED_US_PER_RUN_STEP = 4.0
+#: Wall us per run-step of a batched task on one of 2 busy workers, its KPIs included
+#: (core/batch/loop.run_batch_kpis): the 4 tasks of 250 NACFB runs x 20001 steps of
+#: ``auv-nacfb sweep config/sweeps/monte_carlo_1000.yaml`` took 22.4-24.9 s each
+#: (tasks.csv wall_s); ``python -m auv_nacfb.bench_batch`` gives 3.7-3.8 us CPU per run-step
+#: for the engine alone at N = 250-500.
+BATCHED_US_PER_RUN_STEP = 4.8
 #: CPU s per step of writing a run's bag (bag.writer.write_run_bag, uncompressed as sweep
 #: writes it): 0.544 s for the 20001 rows of the 200 s NACFB run, best of 2.
 BAG_CPU_S_PER_STEP = 27.2e-6

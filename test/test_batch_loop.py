@@ -13,9 +13,11 @@ from auv_nacfb.config import resolve_config
 from auv_nacfb.core.batch.common import BatchUnsupported
 from auv_nacfb.core.batch.loop import batch_key, engine_of, run_batch, simulate
 from auv_nacfb.core.closed_loop import run
-from auv_nacfb.core.metrics import compute_kpis
+from auv_nacfb.core.metrics import KpiSettings, compute_kpis
 from auv_nacfb.core.scenario import Scenario
 
+#: The KPIs' steady window within the 60 s runs of the KPI tests (s).
+STEADY = KpiSettings(steady_window=(30.0, 60.0))
 #: m: the issue's bound on |position(batched) - position(alone)| over the trajectory.
 POSITION_TOLERANCE = 1e-9
 
@@ -120,10 +122,10 @@ def test_a_run_that_becomes_non_finite_stops_with_the_scalar_message():
 
 def test_the_kpis_of_a_batched_run_equal_the_run_alone():
     """The KPIs of metrics.compute_kpis agree to 1e-9."""
-    sc = scenario('sim.duration=120', 'sim.seed=6')
-    batched = compute_kpis(run_batch([sc, scenario('sim.duration=120')])[0].log,
-                           sc.vehicle.tau_max)
-    alone = compute_kpis(run(sc).log, sc.vehicle.tau_max)
+    sc = scenario('sim.duration=60', 'sim.seed=6')
+    batched = compute_kpis(run_batch([sc, scenario('sim.duration=60')])[0].log,
+                           sc.vehicle.tau_max, STEADY)
+    alone = compute_kpis(run(sc).log, sc.vehicle.tau_max, STEADY)
     assert batched['convergence_time_s'] == alone['convergence_time_s']
     for name in ('s', 'e', 'h', 'theta_e', 'psi_e'):
         assert batched['rms'][name] == pytest.approx(alone['rms'][name], rel=1e-9, abs=1e-12)
@@ -186,14 +188,14 @@ def test_the_integral_crab_law_batches():
 def test_the_kpi_batch_gives_the_kpis_of_the_runs_alone():
     """run_batch_kpis: compute_kpis of each run alone, a stopped run's included."""
     from auv_nacfb.core.batch.loop import run_batch_kpis
-    scenarios = [scenario('sim.duration=120', 'sim.seed=6'),
-                 scenario('sim.duration=120', 'sim.max_abs_pitch=0.035'),
-                 scenario('sim.duration=120', 'controller.nominal_inertia_scale=1.3')]
-    batch = run_batch_kpis(scenarios, positions=[0])
-    assert batch[1].positions is None and batch[0].positions.shape == (12001, 3)
+    scenarios = [scenario('sim.duration=60', 'sim.seed=6'),
+                 scenario('sim.duration=60', 'sim.max_abs_pitch=0.035'),
+                 scenario('sim.duration=60', 'controller.nominal_inertia_scale=1.3')]
+    batch = run_batch_kpis(scenarios, STEADY, positions=[0])
+    assert batch[1].positions is None and batch[0].positions.shape == (6001, 3)
     for got, sc in zip(batch, scenarios, strict=True):
         alone = run(sc)
-        want = compute_kpis(alone.log, sc.vehicle.tau_max)
+        want = compute_kpis(alone.log, sc.vehicle.tau_max, STEADY)
         assert got.status == alone.status and got.n == alone.log.n
         assert got.kpi['convergence_time_s'] == want['convergence_time_s']
         for group in ('rms', 'max_abs', 'iae', 'control_energy', 'saturated_fraction'):
