@@ -16,7 +16,7 @@ BENCHMARK_ARGS ?=
 # that with this variable. Inherited from another venv's Python it would skip our bootstrap.
 unexport _ROS_WHEELS_BOOTSTRAP_COMPLETE
 
-.PHONY: help venv demo demo-two test lint bench bench-realtime bench-bridge tune benchmark import-graph clean distclean
+.PHONY: help venv demo demo-two test lint bench bench-batch bench-realtime bench-bridge tune benchmark import-graph clean distclean
 
 help:  ## list the targets
 	@echo 'usage: make <target> [VENV=.venv] [PYTEST_ARGS=...]'
@@ -59,6 +59,9 @@ tune: venv  ## tune every controller's free gains, same tuner and budget -> runs
 
 benchmark: venv  ## fair benchmark: paper/shipped/tuned rows on the held-out suite -> runs/benchmark/leaderboard.md (BENCHMARK_ARGS=--all)
 	$(VENV)/bin/auv-nacfb benchmark --tuned runs/tune $(BENCHMARK_ARGS)
+
+bench-batch: venv  ## batched engine: scaling with N, the 1000-run Monte Carlo, batched vs alone -> runs/bench/batch.json
+	$(PY) -m auv_nacfb.bench_batch $(BENCH_ARGS)
 
 bench-realtime: venv  ## realtime graph latency benchmark (python -m auv_nacfb.bench_realtime $(BENCH_ARGS))
 	$(PY) -m auv_nacfb.bench_realtime $(BENCH_ARGS)

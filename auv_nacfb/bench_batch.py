@@ -153,15 +153,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--controller', default='nacfb')
     parser.add_argument('--check', type=int, default=10,
                         help='runs re-done alone for the accuracy figure')
-    parser.add_argument('--no-scaling', action='store_true')
+    parser.add_argument('--no-scaling', action='store_true', help='skip the scaling table')
+    parser.add_argument('--no-monte-carlo', action='store_true', help='the scaling table only')
     parser.add_argument('--out', type=Path, default=Path('runs/bench/batch.json'))
     args = parser.parse_args(argv)
     base = resolve_config()
     report = {'machine': {'cpus': os.cpu_count()}}
     if not args.no_scaling:
         report['scaling'] = scaling(base, args.controller)
-    report['monte_carlo'] = monte_carlo(base, args.controller, args.runs, args.jobs,
-                                        args.batch_size, args.check)
+    if not args.no_monte_carlo:
+        report['monte_carlo'] = monte_carlo(base, args.controller, args.runs, args.jobs,
+                                            args.batch_size, args.check)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + '\n')
     print(f'wrote {args.out}')

@@ -48,8 +48,8 @@ from auv_nacfb.core.scenario import Scenario
 #: Steps collected in the per-step block before they are copied into the runs' logs.
 BATCH_LOG_BLOCK = 256
 #: Fewer runs than this run alone in :func:`simulate` (and a sweep's tasks): numpy's per-call
-#: overhead makes the batched loop cost ~490 us per step at N = 1 against the scalar loop's
-#: ~45; they break even near N = 10 (``python -m auv_nacfb.bench_batch``, "scaling").
+#: overhead makes the batched loop cost ~500 us per step at N = 1 against the scalar loop's
+#: ~45-60; they break even near N = 8 (``python -m auv_nacfb.bench_batch``, "scaling").
 MIN_BATCH_RUNS = 16
 #: Runs per batch when :func:`simulate` is not told otherwise: about 1.4 GB of logs (20 001
 #: steps x 35 values x 8 bytes per run) and within 10 % of the speed of 500 (docs/sweeps.md).
