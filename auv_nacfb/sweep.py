@@ -72,18 +72,29 @@ KPI_COLUMNS = ('convergence_time_s', 'rms_s_m', 'rms_e_m', 'rms_h_m', 'rms_theta
                'energy_tau_u_N2s', 'saturated_fraction_after_30s')
 #: The most runs per task when neither ``--batch-size`` nor the sweep's ``batch_size`` says
 #: (then tasks are also made small enough to give each worker TASKS_PER_WORKER of them).
-DEFAULT_BATCH_SIZE = 250
-#: Tasks per worker the automatic batch size aims at: a worker that finishes early takes
-#: another task instead of idling while the last long one runs (load balance).
-TASKS_PER_WORKER = 2
+#: 500 runs of 20 001 steps: 0.8 GB of KPI logs per worker, and the batched engine at 3.4 us
+#: per run-step against 4.8 at 250 (docs/sweeps.md, "The batched engine").
+DEFAULT_BATCH_SIZE = 500
+#: Tasks per worker the automatic batch size aims at: one, the largest batch (fastest);
+#: the progress bar hears from running tasks (PROGRESS_TOPIC), so it moves meanwhile.
+TASKS_PER_WORKER = 1
+#: Dask event topic on which a task's worker tells how far the task has got.
+PROGRESS_TOPIC = 'auv-nacfb-sweep-progress'
 #: Seconds to wait for a scheduler given with ``--scheduler`` before giving up.
 DEFAULT_CONNECT_TIMEOUT_S = 10.0
 #: Seconds a connection to a scheduler or worker may take once the sweep runs (Dask's
 #: default is 30): a killed worker's finished results are looked for that long (connection
 #: refused is retried until then) before the scheduler computes them again elsewhere.
 PEER_CONNECT_TIMEOUT_S = 5.0
-#: Seconds between two looks at the cluster's workers while tasks run (a worker leaving).
-POLL_S = 0.2
+#: Seconds between two looks at the cluster's workers while tasks run (a worker leaving, the
+#: progress of running tasks); the client sleeps WAIT_S between checks for finished tasks.
+#: Every look is two scheduler round trips, on the cores the workers need.
+POLL_S = 1.0
+WAIT_S = 0.05
+#: The Dask settings of the LocalCluster's workers: Dask's statistical profiler samples the
+#: worker thread's stack every 10 ms, which cost the 1000-run Monte Carlo's tasks 50 s
+#: instead of 42 (docs/sweeps.md tells remote workers the same).
+WORKER_CONFIG = {'distributed.worker.profile.enabled': False}
 #: Exit code of an interrupted sweep (128 + SIGINT, what a shell reports for Ctrl-C).
 EXIT_INTERRUPTED = 128 + signal.SIGINT
 RESULTS_CSV = 'results.csv'
@@ -148,21 +159,25 @@ def simulate_batch(scenarios: list[Scenario]) -> list[closed_loop.RunResult]:
     return batch_loop.simulate(scenarios, batch_size=max(1, len(scenarios)))[0]
 
 
-def simulate_kpis(scenarios: list[Scenario], settings: KpiSettings
-                  ) -> list[tuple[str, dict]]:
+def simulate_kpis(scenarios: list[Scenario], settings: KpiSettings,
+                  progress: batch_loop.Progress | None = None) -> list[tuple[str, dict]]:
     """Return (status, KPIs) of every scenario of one task: the sweep without bags.
 
     Batched: ``run_batch_kpis`` (no full logs kept); otherwise (and for tasks of fewer than
     ``MIN_BATCH_RUNS`` runs, faster alone) each run alone and ``compute_kpis`` of its log.
+    ``progress(fraction)``: the fraction of the task done, now and then.
     """
     if (len(scenarios) >= batch_loop.MIN_BATCH_RUNS
             and batch_loop.engine_of(scenarios[0]) == 'batched'):
-        return [(r.status, r.kpi) for r in batch_loop.run_batch_kpis(scenarios, settings)]
+        return [(r.status, r.kpi) for r in batch_loop.run_batch_kpis(scenarios, settings,
+                                                                     progress=progress)]
     out = []
-    for scenario in scenarios:
+    for i, scenario in enumerate(scenarios):
         result = closed_loop.run(scenario)
         out.append((result.status, compute_kpis(result.log, tuple(scenario.vehicle.tau_max),
                                                 settings)))
+        if progress is not None and i + 1 < len(scenarios):
+            progress((i + 1) / len(scenarios))
     return out
 
 
@@ -353,8 +368,10 @@ def _flat_kpis(kpi: Mapping) -> dict[str, float | None]:
     }
 
 
-def execute_task(task: Mapping) -> list[dict]:
+def execute_task(task: Mapping, progress: batch_loop.Progress | None = None) -> list[dict]:
     """Run one task (on a worker): simulate its runs together, return one row per run.
+
+    ``progress(fraction)`` hears how far a task without bags has got (the client's ETA).
 
     The metrics are those of ``auv-nacfb sim``: ``metrics_document`` of each run's log.
     With ``task['bags_dir']`` each run writes ``<bags_dir>/<run_id>/{bag/, metrics.json}``
@@ -369,7 +386,7 @@ def execute_task(task: Mapping) -> list[dict]:
     if not task.get('bags_dir'):   # KPIs only: the batched engine keeps no full logs
         settings = kpi_settings_from_config(members[0]['config'])
         rows = []
-        for member, (status, kpi) in zip(members, simulate_kpis(scenarios, settings),
+        for member, (status, kpi) in zip(members, simulate_kpis(scenarios, settings, progress),
                                          strict=True):
             kpis = {k: None if v is None else float(v) for k, v in _flat_kpis(kpi).items()}
             rows.append({'run_id': member['run_id'], 'run_hash': member['run_hash'],
@@ -413,15 +430,49 @@ def execute(spec: RunSpec, out: str, write_bag: bool) -> dict:
     return row
 
 
+#: Bytes of freed heap glibc may keep before returning it to the OS (M_TRIM_THRESHOLD) in a
+#: worker process. A Dask nanny starts its worker with MALLOC_TRIM_THRESHOLD_=65536
+#: (distributed.nanny.pre-spawn-environ), which makes every step's temporaries page-fault
+#: again: the 1000-run Monte Carlo's tasks took 44.5 s instead of 38 s with it
+#: (``MALLOC_TRIM_THRESHOLD_=65536 python -m auv_nacfb.bench_batch``). 256 MiB.
+WORKER_TRIM_THRESHOLD = 256 * 2 ** 20
+#: mallopt's parameter number of M_TRIM_THRESHOLD (glibc malloc.h).
+_M_TRIM_THRESHOLD = -1
+_trim_set = False
+
+
+def keep_freed_memory() -> bool:
+    """Set this process's glibc trim threshold to :data:`WORKER_TRIM_THRESHOLD`, once.
+
+    Returns whether it is set (False where the C library is not glibc: nothing changes).
+    """
+    global _trim_set
+    if not _trim_set:
+        import ctypes
+        import ctypes.util
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6')
+            _trim_set = bool(libc.mallopt(_M_TRIM_THRESHOLD, WORKER_TRIM_THRESHOLD))
+        except (OSError, AttributeError):
+            _trim_set = False
+    return _trim_set
+
+
 def run_task_on_worker(task: Mapping) -> dict:
     """Run :func:`execute_task` and say where and how long (the Dask future's function)."""
+    keep_freed_memory()
     t0 = time.perf_counter()
-    rows = execute_task(task)
     try:
         from distributed import get_worker
-        worker = get_worker().address
+        here = get_worker()
+        worker = here.address
     except (ImportError, ValueError):
-        worker = 'local'
+        here, worker = None, 'local'
+
+    def progress(fraction: float) -> None:   # the client's ETA (_gather subscribes)
+        if here is not None:
+            here.log_event(PROGRESS_TOPIC, {'key': task.get('key'), 'fraction': fraction})
+    rows = execute_task(task, progress)
     return {'task': task['task'], 'rows': rows, 'worker': worker,
             'wall_s': time.perf_counter() - t0}
 
@@ -675,8 +726,10 @@ def _connect(scheduler: str | None, jobs: int,
     """Return a Dask client and the function that closes it (and its LocalCluster)."""
     from distributed import Client, LocalCluster
     if scheduler is None:
-        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        import dask
+        with dask.config.set(WORKER_CONFIG):
+            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
         client = Client(cluster)
 
         def close() -> None:
@@ -964,13 +1017,35 @@ def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: P
     futures, key_task = [], {}
     for task in tasks:
         key = f'auv-nacfb-sweep-{token}-task{task["task"]}'
-        futures.append(client.submit(run_task_on_worker, task, key=key, pure=False))
+        futures.append(client.submit(run_task_on_worker, {**task, 'key': key}, key=key,
+                                     pure=False))
         key_task[key] = task['task']
     attempts = {t['task']: 1 for t in tasks}
     finished: set[int] = set()
     records: list[dict] = []
     progress = sweep_report.Progress(sum(len(t['runs']) for t in tasks), stream=progress_stream)
     runs_done = 0
+    # how far each running task has got (its worker's PROGRESS_TOPIC events): the bar moves
+    # between finished tasks; never backwards (a task re-run after a worker died restarts)
+    sizes = {t['task']: len(t['runs']) for t in tasks}
+    partial: dict[int, float] = {}
+    shown = 0
+
+    def heard(event) -> None:
+        message = event[1] if isinstance(event, tuple) else event
+        task_id = key_task.get(message.get('key')) if isinstance(message, dict) else None
+        if task_id is not None:
+            partial[task_id] = max(partial.get(task_id, 0.0), float(message['fraction']))
+
+    def show() -> None:
+        nonlocal shown
+        done = runs_done + int(sum(f * sizes[t] for t, f in list(partial.items())
+                                   if t not in finished))
+        if done > shown:
+            shown = min(done, progress.total)
+            progress.update(shown)
+
+    client.subscribe_topic(PROGRESS_TOPIC, heard)
     workers = set(client.scheduler_info(n_workers=-1)['workers'])
     processing = client.processing()
     last_poll = time.monotonic()
@@ -992,9 +1067,10 @@ def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: P
     try:
         while not ac.is_empty():
             if not ac.has_ready():
-                time.sleep(0.01)
+                time.sleep(WAIT_S)
                 if time.monotonic() - last_poll > POLL_S:
                     poll()
+                    show()
                 continue
             poll()
             batch = ac.next_batch(block=False)
@@ -1019,7 +1095,7 @@ def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: P
                 finished.add(result['task'])
                 records.append(record)
                 runs_done += len(result['rows'])
-                progress.update(runs_done)
+                show()
                 if on_task is not None:
                     on_task(result)
     except KeyboardInterrupt:
@@ -1032,5 +1108,6 @@ def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: P
         client.cancel(futures)
         raise
     finally:
+        client.unsubscribe_topic(PROGRESS_TOPIC)
         progress.close()
     return False, records

@@ -29,7 +29,7 @@ the scalar run's does, and the other runs go on untouched.
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Mapping, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -45,8 +45,12 @@ from auv_nacfb.core.metrics import KpiSettings, compute_kpis
 from auv_nacfb.core.runlog import PATH_ERROR_LABELS, ROW_GROUPS, STATE_LABELS, RunLog
 from auv_nacfb.core.scenario import Scenario
 
+#: ``progress(fraction)``: told the fraction of a batch's steps done (0..1).
+Progress = Callable[[float], None]
 #: Steps collected in the per-step block before they are copied into the runs' logs.
 BATCH_LOG_BLOCK = 256
+#: Steps between two calls of a batch's ``progress`` callback (a few seconds of a large batch).
+PROGRESS_STEPS = 1000
 #: Fewer runs than this run alone in :func:`simulate` (and a sweep's tasks): numpy's per-call
 #: overhead makes the batched loop cost ~500 us per step at N = 1 against the scalar loop's
 #: ~45-60; they break even near N = 8 (``python -m auv_nacfb.bench_batch``, "scaling").
@@ -125,13 +129,14 @@ def _column(values: Sequence[float]) -> np.ndarray:
 
 
 def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
-              telemetry: bool = True) -> list[RunResult]:
+              telemetry: bool = True, progress: Progress | None = None) -> list[RunResult]:
     """Simulate N scenarios of one structure together; return each run's result.
 
     Each ``RunResult`` is the one ``closed_loop.run(scenarios[i], controller_name)`` returns,
     log and status, to about 1 ulp per transcendental call (module docstring).
     ``telemetry`` False leaves the controller telemetry out of the logs (an (n, 0) group);
-    True keeps it (bags). The logs are views of one (N, n, W) array.
+    True keeps it (bags). The logs are views of one (N, n, W) array. ``progress(fraction)``
+    is called every :data:`PROGRESS_STEPS` steps with the fraction of the steps done.
 
     Raises
     ------
@@ -141,7 +146,7 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
     if not scenarios:
         return []
     store, length, status, labels = _run(scenarios, controller_name,
-                                         'telemetry' if telemetry else 'log')
+                                         'telemetry' if telemetry else 'log', progress)
     return [RunResult(_log(store[i], int(length[i]), labels), status[i])
             for i in range(len(scenarios))]
 
@@ -156,8 +161,8 @@ class BatchKpis(NamedTuple):
 
 
 def run_batch_kpis(scenarios: Sequence[Scenario], settings: KpiSettings | None = None,
-                   controller_name: str | None = None, positions: Sequence[int] = ()
-                   ) -> list[BatchKpis]:
+                   controller_name: str | None = None, positions: Sequence[int] = (),
+                   progress: Progress | None = None) -> list[BatchKpis]:
     """Simulate N scenarios together and return each run's KPIs (a sweep without bags).
 
     The same loop as :func:`run_batch`, logging only what ``metrics.compute_kpis`` reads
@@ -171,7 +176,7 @@ def run_batch_kpis(scenarios: Sequence[Scenario], settings: KpiSettings | None =
     if not scenarios:
         return []
     settings = settings or KpiSettings()
-    store, length, status, _ = _run(scenarios, controller_name, 'kpi')
+    store, length, status, _ = _run(scenarios, controller_name, 'kpi', progress)
     n = store.shape[1]
     t = np.arange(n) * scenarios[0].sim.dt   # k * dt, the loop's t_k, float for float
     state = np.full((n, len(STATE_LABELS)), np.nan)
@@ -199,7 +204,8 @@ KPI_STATES = 8
 KPI_ERRORS = ('s', 'e', 'h', 'theta_e', 'psi_e', 'psi_f')
 
 
-def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: str
+def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: str,
+         progress: Progress | None = None
          ) -> tuple[np.ndarray, np.ndarray, list[str], tuple[str, ...]]:
     """Step the batch; (store (N, n, W), steps per run, status per run, telemetry labels).
 
@@ -303,6 +309,8 @@ def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: st
                     d_block = disturbance.block(start, min(block_len, n - start))
             if k == n - 1:
                 break
+            if progress is not None and (k + 1) % PROGRESS_STEPS == 0:
+                progress((k + 1) / n)
             if law is not None:   # with x_k and err_k held over the step (closed_loop.run)
                 estimate = law.advance(estimate, x, err, dt)
             x_next = plant_step(x, applied, d, constants, dt)
@@ -373,5 +381,6 @@ def simulate(scenarios: Sequence[Scenario], controller_name: str | None = None,
     return results, engines
 
 
-__all__ = ['BATCH_LOG_BLOCK', 'DEFAULT_BATCH_SIZE', 'MIN_BATCH_RUNS', 'BatchKpis', 'batch_key',
-           'engine_of', 'run_batch', 'run_batch_kpis', 'simulate']
+__all__ = ['BATCH_LOG_BLOCK', 'DEFAULT_BATCH_SIZE', 'MIN_BATCH_RUNS', 'PROGRESS_STEPS',
+           'BatchKpis', 'Progress', 'batch_key', 'engine_of', 'run_batch', 'run_batch_kpis',
+           'simulate']
