@@ -188,3 +188,46 @@ def test_sigint_leaves_a_valid_table_and_resume_finishes_it(sweep_file, local_ta
     assert outcome.skipped == [i for i in order if i in done]
     print(f'\nSIGINT after {kept} runs; the resume ran {len(outcome.ran)}: {outcome.ran}')
     assert (out / 'results.csv').read_bytes() == local_table
+
+
+#: 16 NACFB runs of 20 s in one task: the batched engine on a worker (MIN_BATCH_RUNS = 16).
+BATCHED_SWEEP = """
+sweep:
+  name: batched
+  set: ['sim.duration=20.0']
+  controllers: [nacfb]
+  seeds: {first: 0, count: 16}
+  bags: false
+  batch_size: 16
+"""
+
+
+def test_a_batched_task_moves_the_progress_bar_and_gives_the_runs_alone(tmp_path,
+                                                                        monkeypatch):
+    """One task of 16 runs on a worker: the bar moves mid-task, the KPIs are the runs alone's."""
+    from auv_nacfb import sweep_report
+    from auv_nacfb.core import closed_loop
+    from auv_nacfb.core.metrics import compute_kpis, kpi_settings_from_config
+    from auv_nacfb.core.scenario import Scenario
+    monkeypatch.setattr(sweep_report, 'PROGRESS_PERIOD', 0.0)
+    path = tmp_path / 'batched.yaml'
+    path.write_text(BATCHED_SWEEP)
+    shown = io.StringIO()
+    outcome = run_sweep(path, tmp_path / 'out', jobs=1, stream=io.StringIO(),
+                        progress_stream=shown)
+    lines = shown.getvalue().splitlines()
+    # a worker event at step 1000 of 2001: 16 * 1000 / 2001 = 7 runs' worth done
+    assert any(line.startswith('sweep: 7/16 runs') for line in lines), lines
+    assert lines[-1].startswith('sweep: 16/16 runs')
+    runs = {r.spec.run_id: r for r in expand_sweep(path).runs}
+    for row in outcome.rows[::5]:
+        config = runs[row['run_id']].config
+        scenario = Scenario.from_config(config)
+        alone = sweep._flat_kpis(compute_kpis(closed_loop.run(scenario).log,
+                                              tuple(scenario.vehicle.tau_max),
+                                              kpi_settings_from_config(config)))
+        for name, value in alone.items():
+            if value is None:   # never converged in 20 s
+                assert row[name] is None, name
+            else:
+                assert row[name] == pytest.approx(value, rel=1e-9, abs=1e-12), name
