@@ -75,6 +75,10 @@ KPI_COLUMNS = ('convergence_time_s', 'rms_s_m', 'rms_e_m', 'rms_h_m', 'rms_theta
 #: 500 runs of 20 001 steps: 0.8 GB of KPI logs per worker, and the batched engine at 3.4 us
 #: per run-step against 4.8 at 250 (docs/sweeps.md, "The batched engine").
 DEFAULT_BATCH_SIZE = 500
+#: The most runs per task of a sweep with bags: a batch with bags keeps every run's whole log
+#: and telemetry (64 values a step for NACFB: 100 runs of 20 001 steps are 1 GB) until the
+#: bags are written, and writing a bag (27 us a step) costs more than the loop anyway.
+BAG_BATCH_SIZE = 100
 #: Tasks per worker the automatic batch size aims at: one, the largest batch (fastest);
 #: the progress bar hears from running tasks (PROGRESS_TOPIC), so it moves meanwhile.
 TASKS_PER_WORKER = 1
@@ -320,13 +324,15 @@ def expand_sweep(path: str | Path, batch_size: int | None = None) -> Sweep:
 
 # --- a task: what a worker runs ----------------------------------------------------------------
 
-def auto_batch_size(n_runs: int, workers: int) -> int:
+def auto_batch_size(n_runs: int, workers: int, bags: bool = False) -> int:
     """Return the runs per task for ``n_runs`` on ``workers`` when the sweep does not say.
 
-    At most DEFAULT_BATCH_SIZE, and small enough for TASKS_PER_WORKER tasks per worker. A
-    run's result does not depend on its batch (docs/sweeps.md), so this is speed only.
+    At most DEFAULT_BATCH_SIZE (BAG_BATCH_SIZE with bags), and small enough for
+    TASKS_PER_WORKER tasks per worker. A run's result does not depend on its batch
+    (docs/sweeps.md), so this is speed and memory only.
     """
-    return max(1, min(DEFAULT_BATCH_SIZE, -(-n_runs // (TASKS_PER_WORKER * max(workers, 1)))))
+    most = BAG_BATCH_SIZE if bags else DEFAULT_BATCH_SIZE
+    return max(1, min(most, -(-n_runs // (TASKS_PER_WORKER * max(workers, 1)))))
 
 
 def plan_tasks(runs: Sequence[Run], batch_size: int, bags_dir: str | None) -> list[dict]:
@@ -794,7 +800,7 @@ def _next_session(out: Path) -> int:
 
 def dry_run(sweep: Sweep, jobs: int, stream=sys.stdout) -> None:
     """Print the run count, tasks, the engine of each group and the estimate; write nothing."""
-    size = sweep.batch_size or auto_batch_size(len(sweep.runs), jobs)
+    size = sweep.batch_size or auto_batch_size(len(sweep.runs), jobs, sweep.bags)
     tasks = plan_tasks(sweep.runs, size, None)
     groups: dict[Hashable, list] = {}
     for run in sweep.runs:
@@ -925,7 +931,7 @@ def _run_sweep(path, out, jobs, stream, *, scheduler, batch_size, resume, dry, b
         bags = None
         if sweep.bags:
             bags = str(Path(bags_dir).resolve() if bags_dir else (out / 'runs').resolve())
-        size = sweep.batch_size or auto_batch_size(len(todo), n_workers)
+        size = sweep.batch_size or auto_batch_size(len(todo), n_workers, sweep.bags)
         tasks = plan_tasks(todo, size, bags)
         where = scheduler or ('the given client' if not own else 'a LocalCluster')
         print(f'sweep {sweep.name}: {len(todo)} runs in {len(tasks)} task(s) on {n_workers} '

@@ -239,3 +239,13 @@ def test_a_write_failing_mid_sweep_keeps_the_rows_so_far(sweep_file, tmp_path, c
     finally:
         client.close()
         cluster.close()
+
+
+def test_the_automatic_batch_size_gives_each_worker_one_task_and_caps_bag_sweeps():
+    """One task per worker, at most DEFAULT_BATCH_SIZE runs, BAG_BATCH_SIZE with bags."""
+    assert sweep.auto_batch_size(1000, 2) == 500
+    assert sweep.auto_batch_size(1000, 4) == 250
+    assert sweep.auto_batch_size(5000, 2) == sweep.DEFAULT_BATCH_SIZE
+    assert sweep.auto_batch_size(1000, 2, bags=True) == sweep.BAG_BATCH_SIZE
+    assert sweep.auto_batch_size(30, 2, bags=True) == 15
+    assert sweep.auto_batch_size(0, 2) == 1
