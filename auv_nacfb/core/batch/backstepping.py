@@ -19,13 +19,14 @@ import numpy as np
 from auv_nacfb.core.batch.base import BatchController
 from auv_nacfb.core.batch.common import BatchUnsupported, uniform
 from auv_nacfb.core.batch.laws import (
+    TWO_PI,
     Array,
     coupling_vectors,
+    exact_remainder,
     position_virtual_controls,
     unknown_dynamics,
     wrap_angle,
 )
-from auv_nacfb.core.batch.nacfb import TWO_PI, exact_remainder
 from auv_nacfb.core.controllers.backstepping import (
     _SERIES_THRESHOLD,
     BacksteppingController,

@@ -14,9 +14,38 @@ import math
 import numpy as np
 
 from auv_nacfb.core.batch.common import BatchUnsupported
-from auv_nacfb.core.batch.nacfb import TWO_PI, _small_angle_ratios, exact_remainder
 
 Array = np.ndarray | float
+
+
+TWO_PI = 2.0 * math.pi
+#: |x| below which coupling_vectors' sin(x)/x and (cos x - 1)/x take their series
+#: (core/controllers/base.py _sinc, _cos_m1_over)
+SMALL_ANGLE = 1e-8
+
+
+def exact_remainder(x: np.ndarray, y: float) -> np.ndarray:
+    """IEEE ``remainder(x, y)`` (``math.remainder``), y > 0 finite, elementwise.
+
+    CPython's algorithm (Modules/mathmodule.c m_remainder): m = fmod(|x|, y) is exact;
+    c = y - m; the nearer of m and -c, the half-way case m - 2 fmod((|x| - m) / 2, y) (even
+    quotient); the sign of x. Non-finite x gives NaN (math.remainder raises for inf).
+    """
+    absx = np.abs(x)
+    m = np.fmod(absx, y)
+    c = y - m
+    half_way = m - 2.0 * np.fmod(0.5 * (absx - m), y)
+    r = np.where(m < c, m, np.where(m > c, -c, half_way))
+    return np.copysign(1.0, x) * r
+
+
+def _small_angle_ratios(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(sin x / x, (cos x - 1) / x) with base.py's series for |x| <= 1e-8."""
+    big = np.abs(x) > SMALL_ANGLE
+    sinc = np.where(big, np.sin(x) / x, 1.0 - x * x / 6.0)
+    half = np.sin(0.5 * x)
+    cm1 = np.where(big, -2.0 * half * half / x, -0.5 * x)
+    return sinc, cm1
 
 
 def same_across_runs(values: list, name: str) -> object:
@@ -89,7 +118,7 @@ def coupling_vectors(theta_e: Array, psi_e: Array, theta_cf: Array, psi_cf: Arra
     """``base.coupling_vectors``: b_theta, b_psi (eq 18's C f(th~), B f(ps~)), per run.
 
     The small-angle branches are selected per run (np.where) and math.remainder is
-    exact (``nacfb.exact_remainder``, ``nacfb._small_angle_ratios``: bnacfb's, reused).
+    exact (:func:`exact_remainder`, :func:`_small_angle_ratios`).
     """
     th = theta_e - theta_cf
     ps = exact_remainder(psi_e - psi_cf, TWO_PI)

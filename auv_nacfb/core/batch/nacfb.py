@@ -38,15 +38,12 @@ import numpy as np
 from auv_nacfb.core.batch.base import BatchController
 from auv_nacfb.core.batch.command_filter import BatchCommandFilter, FilterState
 from auv_nacfb.core.batch.common import BatchUnsupported, uniform
+from auv_nacfb.core.batch.laws import TWO_PI, coupling_vectors, target_velocity_body
 from auv_nacfb.core.controllers.base import Controller
 from auv_nacfb.core.controllers.nacfb import NacfbController
 from auv_nacfb.core.rbf import TANH_BOUND
 
-TWO_PI = 2.0 * math.pi
 PI = math.pi
-#: |x| below which coupling_vectors' sin(x)/x and (cos x - 1)/x take their series
-#: (core/controllers/base.py _sinc, _cos_m1_over)
-SMALL_ANGLE = 1e-8
 _PREFIX = 'controller.nacfb'
 
 
@@ -59,21 +56,6 @@ class BatchNacfbState(NamedTuple):
     integral: tuple          # 3 (N,): eps_u, eps_q, eps_r
     weights: np.ndarray      # (3, N, k): W_u, W_q, W_r
     eta: tuple               # 3 (N,): eta_u, eta_q, eta_r
-
-
-def exact_remainder(x: np.ndarray, y: float) -> np.ndarray:
-    """IEEE ``remainder(x, y)`` (``math.remainder``), y > 0 finite, elementwise.
-
-    CPython's algorithm (Modules/mathmodule.c m_remainder): m = fmod(|x|, y) is exact;
-    c = y - m; the nearer of m and -c, the half-way case m - 2 fmod((|x| - m) / 2, y) (even
-    quotient); the sign of x. Non-finite x gives NaN (math.remainder raises for inf).
-    """
-    absx = np.abs(x)
-    m = np.fmod(absx, y)
-    c = y - m
-    half_way = m - 2.0 * np.fmod(0.5 * (absx - m), y)
-    r = np.where(m < c, m, np.where(m > c, -c, half_way))
-    return np.copysign(1.0, x) * r
 
 
 def sum2(terms: Sequence[np.ndarray]) -> np.ndarray:
@@ -91,15 +73,6 @@ def sum2(terms: Sequence[np.ndarray]) -> np.ndarray:
         err = e if err is None else err + e
         s = t
     return s if err is None else s + err
-
-
-def _small_angle_ratios(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(sin x / x, (cos x - 1) / x) with base.py's series for |x| <= 1e-8."""
-    big = np.abs(x) > SMALL_ANGLE
-    sinc = np.where(big, np.sin(x) / x, 1.0 - x * x / 6.0)
-    half = np.sin(0.5 * x)
-    cm1 = np.where(big, -2.0 * half * half / x, -0.5 * x)
-    return sinc, cm1
 
 
 def _per_run(values: Sequence[float]) -> float | np.ndarray:
@@ -246,19 +219,8 @@ class BatchNacfbController(BatchController):
         psi_t = np.remainder(psi_e - psi_cf + PI, TWO_PI) - PI         # ps~ (wrap_angle)
 
         # base.coupling_vectors, eq (18)
-        th = theta_e - theta_cf
-        ps = exact_remainder(psi_e - psi_cf, TWO_PI)
-        sinc_t, cm1_t = _small_angle_ratios(th)
-        sinc_p, cm1_p = _small_angle_ratios(ps)
-        st, ct = np.sin(theta_cf), np.cos(theta_cf)
-        sp, cp = np.sin(psi_cf), np.cos(psi_cf)
-        dcos_t = -st * sinc_t + ct * cm1_t
-        dsin_t = ct * sinc_t + st * cm1_t
-        dcos_p = -sp * sinc_p + cp * cm1_p
-        dsin_p = cp * sinc_p + sp * cm1_p
-        cpe, spe = np.cos(psi_e), np.sin(psi_e)
-        bt_s, bt_e, bt_h = u_r * cpe * dcos_t, -u_r * spe * dcos_t, u_r * dsin_t
-        bp_s, bp_e, bp_h = u_r * ct * dcos_p, -u_r * ct * dsin_p, 0.0
+        (bt_s, bt_e, bt_h), (bp_s, bp_e, bp_h) = coupling_vectors(theta_e, psi_e, theta_cf,
+                                                                  psi_cf, u_r)
 
         a_s, a_e, a_h, a_theta, a_psi = z.alpha
         v_s, v_e, v_h = s - a_s, e - a_e, h - a_h
@@ -315,10 +277,8 @@ class BatchNacfbController(BatchController):
             eta_q + dt * (gain_q * (np.abs(drive_q) - kappa_q * (eta_q - eta0_q))),
             eta_r + dt * (gain_r * (np.abs(drive_r) - kappa_r * (eta_r - eta0_r)))))
         # eq (31), eq (35) with base.target_velocity_body
-        ctc = np.cos(theta_c)
-        gc_s, gc_e, gc_h = (u_r * ctc * np.cos(psi_c), -u_r * ctc * np.sin(psi_c),
-                            u_r * np.sin(theta_c))
-        gcf_s, gcf_e, gcf_h = (u_r * ct * cp, -u_r * ct * sp, u_r * st)
+        gc_s, gc_e, gc_h = target_velocity_body(theta_c, psi_c, u_r)
+        gcf_s, gcf_e, gcf_h = target_velocity_body(theta_cf, psi_cf, u_r)
         chi_s, chi_e, chi_h = self.chi_pos
         clipped_uc = u_cf - u_c
         da_s = (r * a_e - q * a_h - chi_s * a_s + clipped_uc - (gcf_s - gc_s)
