@@ -798,6 +798,27 @@ def _next_session(out: Path) -> int:
     return max(sessions, default=0) + 1
 
 
+def _makespan(tasks: Sequence[Mapping], bags: bool, workers: int) -> float:
+    """Estimate the wall seconds of ``tasks`` on ``workers``: each task's cost, largest first.
+
+    A task's cost is ``sweep_report.estimate`` of its runs on its engine (batched only from
+    ``MIN_BATCH_RUNS`` runs, as :func:`simulate_kpis` decides), without the start-up; each
+    goes to the least loaded worker.
+    """
+    startup = sweep_report.SWEEP_STARTUP_S
+    costs = []
+    for task in tasks:
+        scenario = Scenario.from_config(task['runs'][0]['config'])
+        n = len(task['runs'])
+        engine = engine_of(scenario) if n >= batch_loop.MIN_BATCH_RUNS else 'scalar'
+        costs.append(sweep_report.estimate(n, scenario.sim.n_steps, bags, 1, engine,
+                                           n).seconds - startup)
+    loads = [0.0] * max(1, workers)
+    for cost in sorted(costs, reverse=True):
+        loads[loads.index(min(loads))] += cost
+    return max(loads) + startup
+
+
 def dry_run(sweep: Sweep, jobs: int, stream=sys.stdout) -> None:
     """Print the run count, tasks, the engine of each group and the estimate; write nothing."""
     size = sweep.batch_size or auto_batch_size(len(sweep.runs), jobs, sweep.bags)
@@ -811,8 +832,9 @@ def dry_run(sweep: Sweep, jobs: int, stream=sys.stdout) -> None:
     for engine, count, _ in groups.values():
         engines[engine] = engines.get(engine, 0) + count
     n_steps = max(Scenario.from_config(r.config).sim.n_steps for r in sweep.runs)
-    est = sweep_report.estimate(len(sweep.runs), n_steps, sweep.bags, jobs,
-                                max(engines, key=engines.get))
+    disk = sweep_report.estimate(len(sweep.runs), n_steps, sweep.bags, jobs,
+                                 max(engines, key=engines.get)).disk_bytes
+    est = sweep_report.Estimate(_makespan(tasks, sweep.bags, jobs), disk)
     print(f'sweep {sweep.name}: {len(sweep.runs)} runs in {len(tasks)} task(s) of at most '
           f'{size} runs, definition {sweep.definition_sha256[:12]}', file=stream)
     for _, count, label in groups.values():

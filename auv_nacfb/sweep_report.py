@@ -463,12 +463,15 @@ def write_figures(rows: Sequence[Mapping], grid_keys: Sequence[str], out: Path) 
 #: ``time.process_time()`` around ``sweep.execute(load_sweep('config/sweeps/
 #: paper_comparison.yaml')[1][0], out, False)``, best of 3 after a warm-up.
 SCALAR_CPU_S_PER_RUN_STEP = 40.5e-6
-#: Wall us per run-step of a batched task on one of 2 busy workers, its KPIs included
-#: (core/batch/loop.run_batch_kpis): the 4 tasks of 250 NACFB runs x 20001 steps of
-#: ``auv-nacfb sweep config/sweeps/monte_carlo_1000.yaml`` took 22.4-24.9 s each
-#: (tasks.csv wall_s); ``python -m auv_nacfb.bench_batch`` gives 3.7-3.8 us CPU per run-step
-#: for the engine alone at N = 250-500.
-BATCHED_US_PER_RUN_STEP = 4.8
+#: A batched task of N runs costs (BATCHED_US_PER_RUN_STEP + BATCHED_US_PER_STEP / N) us per
+#: run-step, its KPIs included: the fit of ``python -m auv_nacfb.bench_batch --no-monte-carlo``
+#: (CPU us per run-step 502, 131, 30.9, 9.8, 4.8, 3.4, 3.3 at N = 1, 4, 16, 64, 250, 500,
+#: 1000: 2.5 + 456 / N within 10 %), its constant raised to what a Dask worker measured:
+#: the 2 tasks of 500 NACFB runs x 20001 steps of ``auv-nacfb sweep
+#: config/sweeps/monte_carlo_1000.yaml`` took 42-45 s each (tasks.csv wall_s), 4.3 us.
+BATCHED_US_PER_RUN_STEP = 3.3
+#: The per-step cost of a batch whatever its size (numpy's per-call overhead), us.
+BATCHED_US_PER_STEP = 460.0
 #: CPU s per step of writing a run's bag (bag.writer.write_run_bag, uncompressed as sweep
 #: writes it): 0.544 s for the 20001 rows of the 200 s NACFB run, best of 2.
 BAG_CPU_S_PER_STEP = 27.2e-6
@@ -519,15 +522,18 @@ def _count(value: object, name: str, low: int) -> int:
     return int(value)
 
 
-def estimate(n_runs: int, n_steps: int, bags: bool, workers: int, engine: str) -> Estimate:
+def estimate(n_runs: int, n_steps: int, bags: bool, workers: int, engine: str,
+             batch_size: int | None = None) -> Estimate:
     """Estimate a sweep's wall time and disk use before it runs (``--dry-run``).
 
     ``seconds = n_runs * n_steps * cost / workers + SWEEP_STARTUP_S``, the cost per
-    run-step being :data:`SCALAR_CPU_S_PER_RUN_STEP` or :data:`BATCHED_US_PER_RUN_STEP`, plus
-    :data:`BAG_CPU_S_PER_STEP` with bags. It assumes ``workers`` free cores (a shared machine
-    is slower) and the NACFB cost (the dearest controller). Disk: the results table (CSV and
-    Parquet) and metrics.json per run, plus each bag (:data:`BAG_FIXED_BYTES` and
-    :data:`BAG_BYTES_PER_STEP` per step).
+    run-step being :data:`SCALAR_CPU_S_PER_RUN_STEP` or, batched in tasks of ``batch_size``
+    runs (default: the runs spread evenly over the workers), :data:`BATCHED_US_PER_RUN_STEP`
+    + :data:`BATCHED_US_PER_STEP` / ``batch_size``, plus :data:`BAG_CPU_S_PER_STEP` with
+    bags; batched, the tasks run in rounds of ``workers`` (a round costs its largest task).
+    It assumes ``workers`` free cores (a shared machine is slower) and the NACFB cost (the
+    dearest controller). Disk: the results table (CSV and Parquet) and metrics.json per run,
+    plus each bag (:data:`BAG_FIXED_BYTES` and :data:`BAG_BYTES_PER_STEP` per step).
 
     Parameters
     ----------
@@ -541,6 +547,8 @@ def estimate(n_runs: int, n_steps: int, bags: bool, workers: int, engine: str) -
         Worker processes (cores) running at the same time (>= 1).
     engine : str
         'scalar' (one process per run) or 'batched' (core/batch).
+    batch_size : int or None
+        Runs per batched task (>= 1); None: ``n_runs / workers``, rounded up.
 
     Returns
     -------
@@ -554,10 +562,18 @@ def estimate(n_runs: int, n_steps: int, bags: bool, workers: int, engine: str) -
         raise ConfigError('estimate bags', bags, 'must be true or false')
     if engine not in ENGINES:
         raise ConfigError('estimate engine', engine, 'must be one of ' + ', '.join(ENGINES))
-    cost = SCALAR_CPU_S_PER_RUN_STEP if engine == 'scalar' else BATCHED_US_PER_RUN_STEP * 1e-6
-    if bags:
-        cost += BAG_CPU_S_PER_STEP
-    seconds = n_runs * n_steps * cost / workers + SWEEP_STARTUP_S
+    if engine == 'scalar':
+        cost = SCALAR_CPU_S_PER_RUN_STEP + (BAG_CPU_S_PER_STEP if bags else 0.0)
+        seconds = n_runs * n_steps * cost / workers + SWEEP_STARTUP_S
+    else:
+        size = (max(1, -(-n_runs // workers)) if batch_size is None
+                else _count(batch_size, 'batch_size', 1))
+        size = min(size, max(n_runs, 1))
+        cost = ((BATCHED_US_PER_RUN_STEP + BATCHED_US_PER_STEP / size) * 1e-6
+                + (BAG_CPU_S_PER_STEP if bags else 0.0))
+        n_tasks = -(-n_runs // size)                     # ceil
+        rounds = -(-n_tasks // workers)                  # tasks run `workers` at a time
+        seconds = rounds * size * n_steps * cost + SWEEP_STARTUP_S
     per_run = CSV_BYTES_PER_RUN + PARQUET_BYTES_PER_RUN + METRICS_JSON_BYTES_PER_RUN
     if bags:
         per_run += BAG_FIXED_BYTES + BAG_BYTES_PER_STEP * n_steps

@@ -14,6 +14,7 @@ from auv_nacfb.sweep_report import (
     PROGRESS_PERIOD,
     SUMMARY_KPIS,
     SUMMARY_STATS,
+    SWEEP_STARTUP_S,
     Estimate,
     Progress,
     estimate,
@@ -284,3 +285,17 @@ def test_the_estimate_refuses_bad_input_naming_the_parameter(args, name):
     """One ConfigError naming the parameter."""
     with pytest.raises(ConfigError, match=f'estimate {name}'):
         estimate(*args)
+
+
+def test_the_batched_estimate_follows_the_batch_size_and_the_rounds_of_tasks():
+    """Small batches cost more per run-step; tasks beyond the workers run in more rounds."""
+    from auv_nacfb.sweep_report import BATCHED_US_PER_RUN_STEP, BATCHED_US_PER_STEP
+    big = estimate(1000, 20000, False, 2, 'batched', 500).seconds
+    small = estimate(1000, 20000, False, 2, 'batched', 50).seconds
+    assert small > big
+    per_run_step = (BATCHED_US_PER_RUN_STEP + BATCHED_US_PER_STEP / 500) * 1e-6
+    assert big == pytest.approx(500 * 20000 * per_run_step + SWEEP_STARTUP_S)
+    # three tasks of 30 on two workers: two rounds
+    three = estimate(90, 20000, False, 2, 'batched', 30).seconds
+    per_run_step = (BATCHED_US_PER_RUN_STEP + BATCHED_US_PER_STEP / 30) * 1e-6
+    assert three == pytest.approx(2 * 30 * 20000 * per_run_step + SWEEP_STARTUP_S)
