@@ -3,10 +3,11 @@
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from auv_nacfb.core.errors import ConfigError
-from auv_nacfb.sweep import SweepError, load_sweep, run_sweep
+from auv_nacfb.sweep import SweepError, expand_sweep, load_sweep, run_sweep
 
 SWEEP = """
 sweep:
@@ -119,3 +120,26 @@ def test_bags_go_to_bags_dir(tmp_path):
     assert (tmp_path / 'bags' / row['run_id'] / 'metrics.json').is_file()
     assert not (tmp_path / 'out' / 'runs').exists()
     assert (tmp_path / 'out' / 'results.csv').is_file()
+
+
+def test_a_batched_task_with_bags_writes_the_runs_alone_bags(tmp_path):
+    """16 runs in one task with bags: the batched logs make bags a reader gives back."""
+    from auv_nacfb.bag.reader import read_run_bag
+    from auv_nacfb.core import closed_loop
+    from auv_nacfb.core.scenario import Scenario
+    from auv_nacfb.sweep import execute_task, plan_tasks
+    path = tmp_path / 'batched_bags.yaml'
+    path.write_text("sweep:\n  name: batched_bags\n  set: ['sim.duration=5.0']\n"
+                    "  controllers: [nacfb]\n  seeds: {first: 0, count: 16}\n  bags: true\n")
+    runs = expand_sweep(path).runs
+    (task,) = plan_tasks(runs, 16, str(tmp_path / 'bags'))
+    rows = execute_task(task)
+    assert [r['run_id'] for r in rows] == [r.spec.run_id for r in runs]
+    run = runs[7]
+    log = read_run_bag(tmp_path / 'bags' / run.spec.run_id / 'bag').log
+    alone = closed_loop.run(Scenario.from_config(run.config)).log
+    assert log.n == alone.n
+    assert np.max(np.abs(log.state - alone.state)) <= 1e-9
+    assert np.max(np.abs(log.tau_cmd - alone.tau_cmd)) <= 1e-6
+    assert log.telemetry_labels == alone.telemetry_labels
+    assert np.max(np.abs(log.telemetry - alone.telemetry)) <= 1e-6
