@@ -231,3 +231,21 @@ def test_a_batched_task_moves_the_progress_bar_and_gives_the_runs_alone(tmp_path
                 assert row[name] is None, name
             else:
                 assert row[name] == pytest.approx(value, rel=1e-9, abs=1e-12), name
+
+
+def test_batched_tables_do_not_depend_on_how_the_runs_are_batched(tmp_path):
+    """32 runs as 2 tasks of 16 or 1 task of 32 (both batched): the same table, byte for byte.
+
+    What a resumed or re-run task relies on: a run's floats do not depend on its batch.
+    """
+    path = tmp_path / 'split.yaml'
+    path.write_text(BATCHED_SWEEP.replace('count: 16', 'count: 32')
+                    .replace('batch_size: 16', 'batch_size: 32')
+                    .replace('sim.duration=20.0', 'sim.duration=5.0'))
+    whole = run_sweep(path, tmp_path / 'whole', jobs=1, stream=io.StringIO(),
+                      progress_stream=io.StringIO())
+    split = run_sweep(path, tmp_path / 'split', jobs=1, batch_size=16, stream=io.StringIO(),
+                      progress_stream=io.StringIO())
+    assert len(whole.tasks) == 1 and len(split.tasks) == 2
+    assert ((tmp_path / 'whole' / 'results.csv').read_bytes()
+            == (tmp_path / 'split' / 'results.csv').read_bytes())
