@@ -207,3 +207,13 @@ def test_the_kpi_batch_gives_the_kpis_of_the_runs_alone():
             assert got.kpi['chatter']['rate_rms'][name] == pytest.approx(value, rel=1e-6,
                                                                          abs=1e-9)
     assert np.max(np.abs(batch[0].positions - run(scenarios[0]).log.state[:, :3])) <= 1e-9
+
+
+@pytest.mark.parametrize('files', [('config/scenarios/line_dive.yaml',),
+                                   ('config/scenarios/waypoints.yaml',),
+                                   ('config/scenarios/other_vehicle.yaml',)])
+def test_the_other_paths_and_vehicles_batch(files):
+    """The diving line, the waypoint spline and the second 5-DOF vehicle, two seeds each."""
+    scenarios = [scenario(f'sim.seed={s}', files=files) for s in (0, 5)]
+    assert engine_of(scenarios[0]) == 'batched'
+    assert_like_alone(run_batch(scenarios), scenarios)
