@@ -11,7 +11,7 @@ import pytest
 
 from auv_nacfb.config import resolve_config
 from auv_nacfb.core.batch.common import BatchUnsupported
-from auv_nacfb.core.batch.loop import batch_key, engine_of, run_batch, simulate
+from auv_nacfb.core.batch.loop import batch_key, engine_of, run_batch, run_batch_kpis, simulate
 from auv_nacfb.core.closed_loop import run
 from auv_nacfb.core.metrics import KpiSettings, compute_kpis
 from auv_nacfb.core.scenario import Scenario
@@ -142,10 +142,10 @@ def test_simulate_plans_batches_and_runs_the_rest_alone(monkeypatch):
     """Simulate keeps the order, batches what it can and says why it does not."""
     from auv_nacfb.core.batch import loop
     monkeypatch.setattr(loop, 'MIN_BATCH_RUNS', 2)
-    noisy = scenario('measurement.enabled=true')
+    noisy = scenario('plant.type=remus100', files=('config/vehicles/remus100.yaml',))
     helix = scenario(files=('config/scenarios/helix_port.yaml',))
     plain = [scenario(f'sim.seed={s}') for s in range(3)]
-    assert engine_of(noisy).startswith('scalar: measurement.enabled')
+    assert engine_of(noisy).startswith('scalar: plant.type = remus100')
     assert engine_of(plain[0]) == 'batched'
     order = [plain[0], noisy, helix, plain[1], plain[2]]
     results, engines = simulate(order, batch_size=2)
@@ -159,8 +159,8 @@ def test_a_batch_of_different_structures_is_refused():
     """run_batch refuses mixed structures and unbatched options, naming them."""
     with pytest.raises(BatchUnsupported, match='differ in structure'):
         run_batch([scenario(), scenario(files=('config/scenarios/helix_port.yaml',))])
-    with pytest.raises(BatchUnsupported, match='measurement.enabled'):
-        run_batch([scenario('measurement.enabled=true')])
+    with pytest.raises(BatchUnsupported, match='plant.type'):
+        run_batch([scenario('plant.type=remus100', files=('config/vehicles/remus100.yaml',))])
     with pytest.raises(ValueError, match='batch_size'):
         simulate([scenario()], batch_size=0)
 
@@ -187,7 +187,6 @@ def test_the_integral_crab_law_batches():
 
 def test_the_kpi_batch_gives_the_kpis_of_the_runs_alone():
     """run_batch_kpis: compute_kpis of each run alone, a stopped run's included."""
-    from auv_nacfb.core.batch.loop import run_batch_kpis
     scenarios = [scenario('sim.duration=60', 'sim.seed=6'),
                  scenario('sim.duration=60', 'sim.max_abs_pitch=0.035'),
                  scenario('sim.duration=60', 'controller.nominal_inertia_scale=1.3')]
@@ -217,3 +216,50 @@ def test_the_other_paths_and_vehicles_batch(files):
     scenarios = [scenario(f'sim.seed={s}', files=files) for s in (0, 5)]
     assert engine_of(scenarios[0]) == 'batched'
     assert_like_alone(run_batch(scenarios), scenarios)
+
+
+@pytest.mark.parametrize('extra', [(), ('measurement.rate=20', 'measurement.latency=0.03'),
+                                   ('guidance.sideslip_compensation=measured',)])
+def test_a_measured_batch_equals_its_runs_alone(extra):
+    """measurement.enabled: per-run noise seeds and sizes, rate and latency, the crab law on y."""
+    noisy = ('measurement.enabled=true', *extra)
+    scenarios = [scenario(*noisy, 'measurement.seed=1'),
+                 scenario(*noisy, 'measurement.seed=4', 'sim.seed=2'),
+                 scenario(*noisy, 'measurement.noise_std=[0.1, 0.1, 0.05, 0.001, 0.002, 0.01, '
+                          '0.01, 0.01, 0.001, 0.001]', 'controller.type=nacfb')]
+    assert engine_of(scenarios[0]) == 'batched'
+    batch = run_batch(scenarios)
+    assert_like_alone(batch, scenarios)
+    for result, sc in zip(batch, scenarios, strict=True):
+        alone = run(sc).log
+        assert np.max(np.abs(result.log.measured - alone.measured)) <= 1e-9
+    kpis = run_batch_kpis(scenarios, STEADY)
+    for got, sc in zip(kpis, scenarios, strict=True):
+        want = compute_kpis(run(sc).log, sc.vehicle.tau_max, STEADY)
+        assert got.kpi['rms']['e'] == pytest.approx(want['rms']['e'], rel=1e-9)
+
+
+def test_runs_of_another_navigation_rate_are_another_batch():
+    """The latency and the rate are structure: a batch key of their own, refused mixed."""
+    a = scenario('measurement.enabled=true')
+    b = scenario('measurement.enabled=true', 'measurement.rate=20')
+    assert batch_key(a) != batch_key(b)
+    with pytest.raises(BatchUnsupported):
+        run_batch([a, b])
+
+
+def test_the_batched_navigation_solution_is_the_scalar_one_bit_for_bit():
+    """BatchNavigation.measure == Navigation.measure per run: 20 Hz, 30 ms late, 3 seeds."""
+    from auv_nacfb.core.batch.measurement import BatchNavigation
+    from auv_nacfb.core.measurement import Navigation
+    scenarios = [scenario('sim.duration=50', 'measurement.enabled=true', f'measurement.seed={s}',
+                          'measurement.rate=20', 'measurement.latency=0.03') for s in (1, 2, 7)]
+    n, dt = scenarios[0].sim.n_steps, scenarios[0].sim.dt
+    batch = BatchNavigation([s.measurement for s in scenarios], dt, n)
+    alone = [Navigation(s.measurement, dt, n) for s in scenarios]
+    rng = np.random.default_rng(0)
+    for k in range(n):   # blocks of 4096 steps: the second block is crossed too
+        x = rng.standard_normal((10, 3))
+        y = batch.measure(k, x)
+        for i, nav in enumerate(alone):
+            assert y[:, i].tolist() == nav.measure(k, x[:, i].tolist()), (k, i)

@@ -12,11 +12,13 @@ batched guidance, controller, saturation, plant and disturbance once for all N r
 
 What may differ between the runs of a batch: the seed, every numeric gain, the initial
 state and initial path parameter, the plant's vehicle, the controller's nominal model, the
-disturbance's gains and time constants, the reference speed and sim.max_abs_pitch. What must
-be equal (:func:`batch_key`): the path, dt, the number of steps, the controller type and its
-structural options (booleans, choices, list lengths). A scenario the batched engine does not
-cover (:func:`engine_of`: the REMUS plant, a measurement model, the options a batched
-controller refuses) runs on the scalar engine in :func:`simulate`.
+disturbance's gains and time constants, the reference speed, the navigation errors'
+seed and size (a measurement model: ``closed_loop.run_measured``'s steps) and
+sim.max_abs_pitch. What must be equal (:func:`batch_key`): the path, dt, the number of steps,
+the controller type and its structural options (booleans, choices, list lengths), the
+navigation latency and rate. A scenario the batched engine does not cover (:func:`engine_of`:
+the REMUS plant, the options a batched controller refuses) runs on the scalar engine in
+:func:`simulate`.
 
 Each run of a batch equals the same run done alone (``closed_loop.run``) up to numpy's SIMD
 transcendental functions, about 1 ulp per call against libm's (docs/sweeps.md, "The batched
@@ -39,6 +41,7 @@ from auv_nacfb.core.batch.common import BatchUnsupported, uniform
 from auv_nacfb.core.batch.controllers import make_batch_controller
 from auv_nacfb.core.batch.disturbance import BatchDisturbance
 from auv_nacfb.core.batch.guidance import BatchSideslipLaw, check_path
+from auv_nacfb.core.batch.measurement import BatchNavigation
 from auv_nacfb.core.batch.plant import plant_step, stack_constants
 from auv_nacfb.core.closed_loop import RunResult, run, stop_reason
 from auv_nacfb.core.metrics import KpiSettings, compute_kpis
@@ -77,7 +80,10 @@ def _structure_key(scenario: Scenario, kind: str) -> tuple:
     """Return what the runs of one batch must share (:func:`batch_key` without the engine)."""
     sim, guidance = scenario.sim, scenario.guidance
     return (kind, sim.dt, sim.n_steps, repr(sorted(scenario.path.to_config().items())),
-            scenario.plant.type, scenario.measurement.enabled, guidance.sideslip_compensation,
+            scenario.plant.type, scenario.measurement.enabled,
+            scenario.measurement.latency_steps if scenario.measurement.enabled else 0,
+            scenario.measurement.period_steps if scenario.measurement.enabled else 1,
+            guidance.sideslip_compensation,
             guidance.sideslip_filter_time == 0.0, bool(guidance.speed_times),
             _structure(scenario.config.get('controller', {}).get(kind, {})))
 
@@ -99,8 +105,6 @@ def engine_of(scenario: Scenario, controller_name: str | None = None) -> str:
 def _engine(scenario: Scenario, kind: str) -> str:
     if scenario.plant.type != 'five_dof':
         return f'scalar: plant.type = {scenario.plant.type} is not batched'
-    if scenario.measurement.enabled:
-        return 'scalar: measurement.enabled = true is not batched'
     try:
         check_path(scenario.path)
         law = scenario.sideslip_law(kind)
@@ -145,9 +149,9 @@ def run_batch(scenarios: Sequence[Scenario], controller_name: str | None = None,
     """
     if not scenarios:
         return []
-    store, length, status, labels = _run(scenarios, controller_name,
-                                         'telemetry' if telemetry else 'log', progress)
-    return [RunResult(_log(store[i], int(length[i]), labels), status[i])
+    store, length, status, labels, measured = _run(scenarios, controller_name,
+                                                   'telemetry' if telemetry else 'log', progress)
+    return [RunResult(_log(store[i], int(length[i]), labels, measured), status[i])
             for i in range(len(scenarios))]
 
 
@@ -176,7 +180,7 @@ def run_batch_kpis(scenarios: Sequence[Scenario], settings: KpiSettings | None =
     if not scenarios:
         return []
     settings = settings or KpiSettings()
-    store, length, status, _ = _run(scenarios, controller_name, 'kpi', progress)
+    store, length, status, _, _ = _run(scenarios, controller_name, 'kpi', progress)
     n = store.shape[1]
     t = np.arange(n) * scenarios[0].sim.dt   # k * dt, the loop's t_k, float for float
     state = np.full((n, len(STATE_LABELS)), np.nan)
@@ -206,8 +210,8 @@ KPI_ERRORS = ('s', 'e', 'h', 'theta_e', 'psi_e', 'psi_f')
 
 def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: str,
          progress: Progress | None = None
-         ) -> tuple[np.ndarray, np.ndarray, list[str], tuple[str, ...]]:
-    """Step the batch; (store (N, n, W), steps per run, status per run, telemetry labels).
+         ) -> tuple[np.ndarray, np.ndarray, list[str], tuple[str, ...], bool]:
+    """Step the batch: (store (N, n, W), steps per run, status, telemetry labels, measured).
 
     ``columns``: 'telemetry' (a row of closed_loop.run's log with the telemetry), 'log'
     (without it) or 'kpi' (:data:`KPI_STATES`, :data:`KPI_ERRORS`, tau, applied).
@@ -245,14 +249,20 @@ def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: st
     # the crab compensation (A5), off unless guidance.sideslip_compensation says
     laws = [s.sideslip_law(controller_name) for s in scenarios]
     law = None if laws[0] is None else BatchSideslipLaw(laws)
-    estimate = None if law is None else law.initial_estimate(x)
+    # the navigation solution (measurement.enabled; closed_loop.run_measured): guidance and
+    # controller see y_k, the plant integrates x_k, the log keeps both
+    nav = (BatchNavigation([s.measurement for s in scenarios], dt, n)
+           if first.measurement.enabled else None)
+    y = x if nav is None else nav.measure(0, x)
+    estimate = None if law is None else law.initial_estimate(y)
     # closed_loop.prepare starts the controller on the errors at guidance.reference_speed
-    z = ctrl.initial_state(x, batch_guidance.path_errors(
-        path, varpi, x, u_r, None if law is None else law.angles(x, estimate)))
+    z = ctrl.initial_state(y, batch_guidance.path_errors(
+        path, varpi, y, u_r, None if law is None else law.angles(y, estimate)))
 
     # the logs: one (n, W) array per run, W = t, state, path errors, tau, applied, d, telemetry
     # (or the KPI columns); rows past a run's end are never read (np.empty: no NaN fill)
-    width = (1 + sum(len(group) for group in ROW_GROUPS) + len(labels) if full
+    width = (1 + sum(len(group) for group in ROW_GROUPS) + len(labels)
+             + (len(STATE_LABELS) if nav is not None else 0) if full
              else KPI_STATES + len(KPI_ERRORS) + 6)
     store = np.empty((n_runs, n, width))
     k_err = KPI_STATES
@@ -263,6 +273,7 @@ def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: st
     c_state, c_err = 1, 11
     c_tau = c_err + n_err
     c_app, c_d, c_tel = c_tau + 3, c_tau + 6, c_tau + 11
+    c_meas = c_tel + len(labels)
     stopped = np.zeros(n_runs, dtype=bool)
     any_stopped = False
     length = np.full(n_runs, n)
@@ -276,9 +287,18 @@ def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: st
             t = k * dt
             if speeds is not None:
                 u_r = speeds[k]
-            err = (batch_guidance.path_errors(path, varpi, x, u_r) if law is None else
-                   batch_guidance.path_errors(path, varpi, x, u_r, law.angles(x, estimate)))
-            z, tau, tele = ctrl.step(z, x, err)
+            if nav is None:
+                err = seen = (batch_guidance.path_errors(path, varpi, x, u_r) if law is None
+                              else batch_guidance.path_errors(path, varpi, x, u_r,
+                                                              law.angles(x, estimate)))
+                z, tau, tele = ctrl.step(z, x, err)
+            else:   # run_measured: the controller on y_k, the log on the true x_k
+                if k:
+                    y = nav.measure(k, x)
+                angles = None if law is None else law.angles(y, estimate)
+                seen = batch_guidance.path_errors(path, varpi, y, u_r, angles)
+                z, tau, tele = ctrl.step(z, y, seen)
+                err = batch_guidance.path_errors(path, varpi, x, u_r, angles)
             tau_u, tau_q, tau_r = tau
             applied = (np.minimum(np.maximum(tau_u, lo[0]), hi[0]),
                        np.minimum(np.maximum(tau_q, lo[1]), hi[1]),
@@ -296,6 +316,8 @@ def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: st
                 if labels:
                     for i, value in enumerate(tele):
                         row[c_tel + i] = value
+                if nav is not None:
+                    row[c_meas:c_meas + len(STATE_LABELS)] = y
             else:
                 row[:k_err] = x[:KPI_STATES]
                 (row[k_err], row[k_err + 1], row[k_err + 2], row[k_err + 3], row[k_err + 4],
@@ -312,7 +334,8 @@ def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: st
             if progress is not None and (k + 1) % PROGRESS_STEPS == 0:
                 progress((k + 1) / n)
             if law is not None:   # with x_k and err_k held over the step (closed_loop.run)
-                estimate = law.advance(estimate, x, err, dt)
+                estimate = (law.advance(estimate, x, err, dt) if nav is None
+                            else law.advance(estimate, y, seen, dt))   # on what it saw
             x_next = plant_step(x, applied, d, constants, dt)
             varpi = batch_guidance.advance_parameter(path, varpi, u_r, dt)
             # closed_loop.run's test: finite sum and pitch inside its limit, else ask
@@ -334,16 +357,19 @@ def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: st
                         store[:, start:k + 1] = block[:k + 1 - start].transpose(2, 0, 1)
                     break
             x = x_next
-    return store, length, status, labels
+    return store, length, status, labels, nav is not None
 
 
-def _log(rows: np.ndarray, n: int, labels: tuple[str, ...]) -> RunLog:
+def _log(rows: np.ndarray, n: int, labels: tuple[str, ...], measured: bool = False
+         ) -> RunLog:
     """Return the RunLog of one run: views of its first ``n`` rows of the batch store."""
     rows = rows[:n]
+    end = 35 + len(labels)
     log = RunLog(t=rows[:, 0], state=rows[:, 1:11], path_error=rows[:, 11:24],
                  tau_cmd=rows[:, 24:27], tau_applied=rows[:, 27:30],
-                 disturbance=rows[:, 30:35], telemetry=rows[:, 35:35 + len(labels)],
-                 telemetry_labels=labels, n=n)
+                 disturbance=rows[:, 30:35], telemetry=rows[:, 35:end],
+                 telemetry_labels=labels, n=n,
+                 measured=rows[:, end:end + len(STATE_LABELS)] if measured else None)
     return log
 
 
