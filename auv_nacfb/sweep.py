@@ -1091,9 +1091,17 @@ def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: P
                   file=stream, flush=True)
         workers, processing, last_poll = now, client.processing(), time.monotonic()
 
+    # Ctrl-C is taken at the top of the loop only: a KeyboardInterrupt raised anywhere else
+    # (between the table's file write and its rows, say) would leave the partial table short
+    # of rows it has on disk; a second Ctrl-C meanwhile changes nothing
+    stop = threading.Event()
+    deferred = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, lambda *_: stop.set()) if deferred else None
     ac = as_completed(futures)
     try:
         while not ac.is_empty():
+            if stop.is_set():
+                raise KeyboardInterrupt
             if not ac.has_ready():
                 time.sleep(WAIT_S)
                 if time.monotonic() - last_poll > POLL_S:
@@ -1127,6 +1135,9 @@ def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: P
                 if on_task is not None:
                     on_task(result)
     except KeyboardInterrupt:
+        if deferred:   # the caller's handler back, then ignored while the table is written
+            signal.signal(signal.SIGINT, previous)
+            deferred = False
         _ignore_sigint()
         client.cancel(futures)
         return True, records
@@ -1136,6 +1147,8 @@ def _gather(client, tasks: list[dict], table: ResultsTable, sweep: Sweep, out: P
         client.cancel(futures)
         raise
     finally:
+        if deferred:
+            signal.signal(signal.SIGINT, previous)
         client.unsubscribe_topic(PROGRESS_TOPIC)
         progress.close()
     return False, records

@@ -249,3 +249,28 @@ def test_batched_tables_do_not_depend_on_how_the_runs_are_batched(tmp_path):
     assert len(whole.tasks) == 1 and len(split.tasks) == 2
     assert ((tmp_path / 'whole' / 'results.csv').read_bytes()
             == (tmp_path / 'split' / 'results.csv').read_bytes())
+
+
+def test_ctrl_c_in_the_middle_of_an_append_keeps_every_row_written(sweep_file, tmp_path,
+                                                                    monkeypatch):
+    """SIGINT right after a task's rows hit the disk: the partial table still holds them all.
+
+    Ctrl-C is taken at the top of the sweep's loop only, never inside the table's append
+    (between its file write and its rows: the rewrite would then lose or miss rows).
+    """
+    write = ResultsTable._write
+    sent = []
+
+    def write_then_ctrl_c(self, text):
+        write(self, text)
+        if not sent:
+            sent.append(text)
+            os.kill(os.getpid(), signal.SIGINT)
+    monkeypatch.setattr(ResultsTable, '_write', write_then_ctrl_c)
+    outcome = run_sweep(sweep_file, tmp_path / 'out', jobs=1, stream=io.StringIO(),
+                        progress_stream=io.StringIO())
+    assert outcome.interrupted and sent
+    lines = (tmp_path / 'out' / 'results.csv').read_text().splitlines()
+    on_disk = [line.split(',')[0] for line in lines[1:]]
+    assert on_disk == [r['run_id'] for r in outcome.rows]
+    assert len(on_disk) >= 2 and all(line.count(',') == lines[0].count(',') for line in lines)
