@@ -208,7 +208,7 @@ def test_the_batched_initial_state_is_each_runs_scalar_initial_state():
         assert tuple(a[i] for a in z.alpha) == zs.alpha
         assert tuple(a[i] for a in z.integral) == zs.integral
         assert tuple(a[i] for a in z.eta) == zs.eta
-        assert np.array_equal(z.weights[:, i, :], zs.weights)
+        assert np.array_equal(z.weights[:, :, i], zs.weights)
 
 
 @pytest.mark.parametrize('overrides, parameter', [
@@ -231,3 +231,15 @@ def test_unbatched_or_mixed_options_are_refused_naming_the_parameter(overrides, 
     message = str(info.value)
     assert parameter in message and '\n' not in message
     assert isinstance(info.value, ValueError)
+
+
+@pytest.mark.parametrize('k', [1, 3, 7, 8, 9, 10, 16, 17, 31, 128])
+def test_pairwise_sum_is_numpys_sum_of_a_row(k):
+    """The k-node sum W xi of the batch adds in the order numpy sums the scalar's rows."""
+    from auv_nacfb.core.batch.nacfb import pairwise_sum
+
+    rng = np.random.default_rng(k)
+    rows = rng.normal(size=(3, k, 200)) * 10.0 ** rng.uniform(-8, 8, (3, k, 200))
+    batched = pairwise_sum([rows[:, j] for j in range(k)])
+    for n in range(200):
+        assert np.array_equal(batched[:, n], np.ascontiguousarray(rows[:, :, n]).sum(axis=1))

@@ -22,9 +22,10 @@ projection / composite, ``filter.bypass``, and structural options that differ ac
 runs (``anti_windup``, the number of RBF centres, the period).
 
 Layout: per-run scalars are (N,) arrays (or Python floats where every run has the same
-value); the RBF weights are one (3, N, k) C-contiguous array (row i = W_u, W_q, W_r of every
-run), so that ``(W * xi).sum(axis=-1)`` reduces each run's k weights in the order the scalar
-``(weights * xi).sum(axis=1)`` does (test/test_batch_nacfb.py checks the replay).
+value); the RBF weights are one (3, k, N) C-contiguous array (W[i, j] = node j of W_u, W_q,
+W_r of every run; the run axis last keeps numpy's inner loops long). W xi is summed over the
+k nodes by :func:`pairwise_sum`, the order of numpy's own ``sum`` of the scalar's (3, k) rows
+(test/test_batch_nacfb.py checks both against numpy).
 """
 
 from __future__ import annotations
@@ -51,13 +52,13 @@ _PREFIX = 'controller.nacfb'
 
 
 class BatchNacfbState(NamedTuple):
-    """N runs' NacfbState: filters (value, rate) (n, N); tuples of (N,) arrays; W (3, N, k)."""
+    """N runs' NacfbState: filters (value, rate) (n, N); tuples of (N,) arrays; W (3, k, N)."""
 
     filter1: FilterState     # u, theta, psi channels
     filter2: FilterState     # q, r channels
     alpha: tuple             # 5 (N,): alpha_s, alpha_e, alpha_h, alpha_theta, alpha_psi
     integral: tuple          # 3 (N,): eps_u, eps_q, eps_r
-    weights: np.ndarray      # (3, N, k): W_u, W_q, W_r
+    weights: np.ndarray      # (3, k, N): W_u, W_q, W_r
     eta: tuple               # 3 (N,): eta_u, eta_q, eta_r
 
 
@@ -91,6 +92,38 @@ def sum2(terms: Sequence[np.ndarray]) -> np.ndarray:
         err = e if err is None else err + e
         s = t
     return s if err is None else s + err
+
+
+#: numpy's pairwise summation block (PW_BLOCKSIZE): up to it, one unrolled loop of 8
+PAIRWISE_BLOCK = 128
+
+
+def pairwise_sum(terms: Sequence[np.ndarray]) -> np.ndarray:
+    """Sum k <= 128 arrays in the order of numpy's float64 ``add.reduce`` of k values.
+
+    numpy (umath loops, pairwise_sum): fewer than 8 values are added in turn to 0.0;
+    8 to 128 values go into 8 partial sums (value j, j + 8, ...), combined as
+    ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), then the k mod 8 rest in turn.
+    So ``sum`` of a (3, k) row and this of its k (3, N) slices give the same floats.
+    """
+    k = len(terms)
+    if k > PAIRWISE_BLOCK:
+        raise ValueError(f'pairwise_sum of {k} > {PAIRWISE_BLOCK} terms')
+    if k < 8:
+        res = 0.0 + terms[0]
+        for t in terms[1:]:
+            res = res + t
+        return res
+    r = list(terms[:8])
+    i = 8
+    while i < k - k % 8:
+        for j in range(8):
+            r[j] = r[j] + terms[i + j]
+        i += 8
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    for t in terms[i:]:
+        res = res + t
+    return res
 
 
 def _small_angle_ratios(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -133,6 +166,9 @@ class BatchNacfbController(BatchController):
             if len(p.rbf_centres) != len(params[0].rbf_centres):
                 raise BatchUnsupported(
                     f'{_PREFIX}.rbf_centres: the number of centres differs across the runs')
+            if len(p.rbf_centres) > PAIRWISE_BLOCK:
+                raise BatchUnsupported(
+                    f'{_PREFIX}.rbf_centres: more than {PAIRWISE_BLOCK} centres are not batched')
         for c in controllers:
             if c.dt != first.dt:
                 raise BatchUnsupported('sim.dt differs across the runs')
@@ -165,18 +201,19 @@ class BatchNacfbController(BatchController):
         self.rho, self.rho_inf = _per_run(rho), self._inf_mask(rho)
         self.scale, self.scale_inf = _per_run(scale), self._inf_mask(scale)
 
-        # eq (1), RBFBank.basis: each run's own constants, (3, N, k)
+        # eq (1), RBFBank.basis: each run's own constants, (3, k, N)
         def bank(name: str) -> np.ndarray:
             return np.ascontiguousarray(np.stack(
                 [np.broadcast_to(getattr(c.networks, name), (3, k)) for c in controllers],
-                axis=1))
+                axis=2))
 
         self.centres = bank('_centres')
         self.c2 = bank('_c2')
         self.neg_inv_w2 = bank('_neg_inv_w2')
-        # eqs (25)-(27): -lambda_w, delta per row of W (as the scalar's arrays), (3, N, 1)
-        self.neg_lambda_w = np.stack([c._neg_lambda_w[:, :1] for c in controllers], axis=1)
-        self.delta = np.stack([c._delta[:, :1] for c in controllers], axis=1)
+        # eqs (25)-(27): -lambda_w, delta per row of W (as the scalar's arrays), (3, k, N)
+        self.neg_lambda_w = np.ascontiguousarray(
+            np.stack([c._neg_lambda_w for c in controllers], axis=2))
+        self.delta = np.ascontiguousarray(np.stack([c._delta for c in controllers], axis=2))
         self._zeros = np.zeros(n)
 
     @staticmethod
@@ -199,7 +236,7 @@ class BatchNacfbController(BatchController):
             filter1=self.filter1.initial_state([x[5], err.theta_e, err.psi_e]),
             filter2=self.filter2.initial_state([x[8], x[9]]),
             alpha=(zeros,) * 5, integral=(zeros,) * 3,
-            weights=np.zeros((3, n, self.k)), eta=eta)
+            weights=np.zeros((3, self.k, n)), eta=eta)
 
     def step(self, z: BatchNacfbState, x: np.ndarray, err
              ) -> tuple[BatchNacfbState, tuple, tuple]:
@@ -283,7 +320,8 @@ class BatchNacfbController(BatchController):
         p21, p22, p23 = self.p2
         xi = self._basis(u, v, w, q, r, theta, u_cf_dot, q_cf_dot, r_cf_dot)
         weights = z.weights
-        est_u, est_q, est_r = (weights * xi).sum(axis=-1)
+        product = weights * xi
+        est_u, est_q, est_r = pairwise_sum([product[:, j] for j in range(self.k)])
         eta_u, eta_q, eta_r = z.eta
         eps_u, eps_q, eps_r = z.integral
         m_u, m_q, m_r = self.neg_mass
@@ -305,7 +343,7 @@ class BatchNacfbController(BatchController):
                 drive[i] = np.where(wound, 0.0, err_k)
 
         # --- the controller's own states over the period (eqs (25)-(27), sigma law)
-        drive_w = np.array(drive)[:, :, None]
+        drive_w = np.array(drive)[:, None, :]
         weights = weights + dt * (self.neg_lambda_w * (drive_w * xi + self.delta * weights))
         drive_u, drive_q, drive_r = drive
         (gain_u, kappa_u, eta0_u), (gain_q, kappa_q, eta0_q), (gain_r, kappa_r, eta0_r) = (
@@ -343,7 +381,7 @@ class BatchNacfbController(BatchController):
         return z_next, tau, telemetry
 
     def _basis(self, u, v, w, q, r, theta, u_cf_dot, q_cf_dot, r_cf_dot) -> np.ndarray:
-        """Return xi of the three networks, (3, N, k): RBFBank.basis of each run (eq (1)).
+        """Return xi of the three networks, (3, k, N): RBFBank.basis of each run (eq (1)).
 
         Inputs (section III.C): x_u = [u, v, w, q, r, u_cf_dot], x_q = [u, w, q, theta,
         q_cf_dot], x_r = [u, v, r, r_cf_dot]; |x|^2 and sum(x) by :func:`sum2` (fsum).
@@ -359,5 +397,5 @@ class BatchNacfbController(BatchController):
                                              (q, theta, r_cf_dot), (r, q_cf_dot, zero),
                                              (u_cf_dot, zero, zero))])
         twice = 2.0 * total
-        return np.exp((sq[:, :, None] - twice[:, :, None] * self.centres + self.c2)
+        return np.exp((sq[:, None, :] - twice[:, None, :] * self.centres + self.c2)
                       * self.neg_inv_w2)
