@@ -159,10 +159,17 @@ def spiral_replay():
     return _replay_batch(SPIRAL_RUNS)
 
 
-@pytest.mark.parametrize('which', ['spiral', 'helix'])
+#: Two spiral runs with the guidance's crab compensation (A5: alpha_comp, beta_comp != 0).
+CRAB_RUNS = tuple(o + ['guidance.sideslip_compensation=measured'] for o in SPIRAL_RUNS[:2])
+
+
+@pytest.mark.parametrize('which', ['spiral', 'helix', 'crab'])
 def test_the_batched_nacfb_replays_the_scalar_runs(which, spiral_replay):
     """Tau and telemetry of every run at every step equal the scalar runs' within 1e-9."""
-    logs, out = spiral_replay if which == 'spiral' else _replay_batch(HELIX_RUNS)
+    logs, out = (spiral_replay if which == 'spiral' else
+                 _replay_batch(HELIX_RUNS if which == 'helix' else CRAB_RUNS))
+    if which == 'crab':
+        assert all(np.abs(log.path_error[:, 11:]).max() > 0.05 for log in logs)
     worst_tau = worst_tel = 0.0
     for i, log in enumerate(logs):
         assert np.isfinite(log.tau_cmd).all()
