@@ -159,10 +159,17 @@ def spiral_replay():
     return _replay_batch(SPIRAL_RUNS)
 
 
-@pytest.mark.parametrize('which', ['spiral', 'helix'])
+#: Two spiral runs with the guidance's crab compensation (A5: alpha_comp, beta_comp != 0).
+CRAB_RUNS = tuple(o + ['guidance.sideslip_compensation=measured'] for o in SPIRAL_RUNS[:2])
+
+
+@pytest.mark.parametrize('which', ['spiral', 'helix', 'crab'])
 def test_the_batched_nacfb_replays_the_scalar_runs(which, spiral_replay):
     """Tau and telemetry of every run at every step equal the scalar runs' within 1e-9."""
-    logs, out = spiral_replay if which == 'spiral' else _replay_batch(HELIX_RUNS)
+    logs, out = (spiral_replay if which == 'spiral' else
+                 _replay_batch(HELIX_RUNS if which == 'helix' else CRAB_RUNS))
+    if which == 'crab':
+        assert all(np.abs(log.path_error[:, 11:]).max() > 0.05 for log in logs)
     worst_tau = worst_tel = 0.0
     for i, log in enumerate(logs):
         assert np.isfinite(log.tau_cmd).all()
@@ -208,7 +215,7 @@ def test_the_batched_initial_state_is_each_runs_scalar_initial_state():
         assert tuple(a[i] for a in z.alpha) == zs.alpha
         assert tuple(a[i] for a in z.integral) == zs.integral
         assert tuple(a[i] for a in z.eta) == zs.eta
-        assert np.array_equal(z.weights[:, i, :], zs.weights)
+        assert np.array_equal(z.weights[:, :, i], zs.weights)
 
 
 @pytest.mark.parametrize('overrides, parameter', [
@@ -230,3 +237,15 @@ def test_unbatched_or_mixed_options_are_refused_naming_the_parameter(overrides, 
     message = str(info.value)
     assert parameter in message and '\n' not in message
     assert isinstance(info.value, ValueError)
+
+
+@pytest.mark.parametrize('k', [1, 3, 7, 8, 9, 10, 16, 17, 31, 128])
+def test_pairwise_sum_is_numpys_sum_of_a_row(k):
+    """The k-node sum W xi of the batch adds in the order numpy sums the scalar's rows."""
+    from auv_nacfb.core.batch.nacfb import pairwise_sum
+
+    rng = np.random.default_rng(k)
+    rows = rng.normal(size=(3, k, 200)) * 10.0 ** rng.uniform(-8, 8, (3, k, 200))
+    batched = pairwise_sum([rows[:, j] for j in range(k)])
+    for n in range(200):
+        assert np.array_equal(batched[:, n], np.ascontiguousarray(rows[:, :, n]).sum(axis=1))
