@@ -171,8 +171,7 @@ def simulate_kpis(scenarios: list[Scenario], settings: KpiSettings,
     ``MIN_BATCH_RUNS`` runs, faster alone) each run alone and ``compute_kpis`` of its log.
     ``progress(fraction)``: the fraction of the task done, now and then.
     """
-    if (len(scenarios) >= batch_loop.MIN_BATCH_RUNS
-            and batch_loop.engine_of(scenarios[0]) == 'batched'):
+    if batch_loop.batches(scenarios[0], len(scenarios)):
         return [(r.status, r.kpi) for r in batch_loop.run_batch_kpis(scenarios, settings,
                                                                      progress=progress)]
     out = []
@@ -810,7 +809,7 @@ def _makespan(tasks: Sequence[Mapping], bags: bool, workers: int) -> float:
     for task in tasks:
         scenario = Scenario.from_config(task['runs'][0]['config'])
         n = len(task['runs'])
-        engine = engine_of(scenario) if n >= batch_loop.MIN_BATCH_RUNS else 'scalar'
+        engine = 'batched' if batch_loop.batches(scenario, n) else 'scalar'
         costs.append(sweep_report.estimate(n, scenario.sim.n_steps, bags, 1, engine,
                                            n).seconds - startup)
     loads = [0.0] * max(1, workers)

@@ -116,6 +116,16 @@ def _engine(scenario: Scenario, kind: str) -> str:
     return 'batched'
 
 
+def batches(scenario: Scenario, n_runs: int, controller_name: str | None = None) -> bool:
+    """Return whether ``n_runs`` runs of ``scenario``'s structure are stepped as one batch.
+
+    The batched engine covers the structure (:func:`engine_of`) and there are at least
+    :data:`MIN_BATCH_RUNS` of them (fewer run faster alone): the rule of :func:`simulate`,
+    of a sweep's tasks and of the dry run's estimate.
+    """
+    return n_runs >= MIN_BATCH_RUNS and engine_of(scenario, controller_name) == 'batched'
+
+
 def batch_key(scenario: Scenario, controller_name: str | None = None) -> Hashable:
     """Return the batch key: runs with equal keys may share a batch.
 
@@ -288,9 +298,9 @@ def _run(scenarios: Sequence[Scenario], controller_name: str | None, columns: st
             if speeds is not None:
                 u_r = speeds[k]
             if nav is None:
-                err = seen = (batch_guidance.path_errors(path, varpi, x, u_r) if law is None
-                              else batch_guidance.path_errors(path, varpi, x, u_r,
-                                                              law.angles(x, estimate)))
+                err = (batch_guidance.path_errors(path, varpi, x, u_r) if law is None
+                       else batch_guidance.path_errors(path, varpi, x, u_r,
+                                                       law.angles(x, estimate)))
                 z, tau, tele = ctrl.step(z, x, err)
             else:   # run_measured: the controller on y_k, the log on the true x_k
                 if k:
@@ -393,7 +403,7 @@ def simulate(scenarios: Sequence[Scenario], controller_name: str | None = None,
         engine = key[0]
         for i in members:
             engines[i] = engine
-        if engine != 'batched' or len(members) < MIN_BATCH_RUNS:
+        if not batches(scenarios[members[0]], len(members), controller_name):
             for i in members:
                 results[i] = run(scenarios[i], controller_name)
                 engines[i] = (engine if engine != 'batched' else
@@ -408,5 +418,5 @@ def simulate(scenarios: Sequence[Scenario], controller_name: str | None = None,
 
 
 __all__ = ['BATCH_LOG_BLOCK', 'DEFAULT_BATCH_SIZE', 'MIN_BATCH_RUNS', 'PROGRESS_STEPS',
-           'BatchKpis', 'Progress', 'batch_key', 'engine_of', 'run_batch', 'run_batch_kpis',
-           'simulate']
+           'BatchKpis', 'Progress', 'batch_key', 'batches', 'engine_of', 'run_batch',
+           'run_batch_kpis', 'simulate']
